@@ -1,0 +1,45 @@
+# hilmd — run `make help` for the list of targets.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+SCALE ?= tiny
+SEEDS ?= 1
+export HF_HUB_OFFLINE ?= 1
+export TRANSFORMERS_OFFLINE ?= 1
+export WANDB_MODE ?= offline
+export PYTHONHASHSEED ?= 0
+
+.DEFAULT_GOAL := help
+
+# The stamp is rebuilt whenever a dependency file changes, so `make install` is idempotent
+# and reinstalls exactly when pyproject.toml or constraints.txt move.
+$(VENV)/.installed: pyproject.toml constraints.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	@touch $@
+
+.PHONY: help
+help: ## list the targets
+	@grep -hE '^[a-zA-Z0-9_%-]+:.*## ' $(MAKEFILE_LIST) | sort | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-28s\033[0m %s\n", $$1, $$2}'
+
+.PHONY: install
+install: $(VENV)/.installed ## create .venv from nothing and install the pinned dependencies
+
+.PHONY: test
+test: install ## run the test suite (what .ci/run calls)
+	$(PY) -m pytest -q
+
+.PHONY: lint
+lint: install ## ruff
+	$(VENV)/bin/ruff check hilmd tests
+	$(VENV)/bin/ruff format --check hilmd tests
+
+.PHONY: format
+format: install ## ruff format + autofix
+	$(VENV)/bin/ruff format hilmd tests
+	$(VENV)/bin/ruff check --fix hilmd tests
+
+.PHONY: clean
+clean: ## remove generated run outputs (keeps .venv, data and artifacts)
+	rm -rf results lightning_logs wandb .pytest_cache
