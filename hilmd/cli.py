@@ -1,0 +1,189 @@
+"""``python -m hilmd.cli fit|validate|test|predict --config F [--config G] [--key=value]``.
+
+A LightningCLI: the model and the data module are chosen by ``class_path`` in YAML, several
+``--config`` files compose (the last wins), ``--print_config`` prints the resolved config.
+
+What this CLI adds to Lightning's:
+
+* every run gets its own directory, ``--run_dir`` (default ``results/runs/<UTC time>-<pid>``), which
+  is the trainer's ``default_root_dir``; the resolved config (``config.yaml``) and the run's record
+  (``run_info.json``: git commit, package versions, seed, parameter counts) are written there, never
+  into a folder shared between runs;
+* loggers: a CSV logger and a W&B logger (offline by default, ``--wandb.mode``), both inside the run
+  directory; the resolved config is logged to the W&B run; trainable / frozen parameter counts are
+  logged with the hyperparameters;
+* ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
+  start per sweep cell).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from hilmd.env import project_root, setup_environment
+
+setup_environment()
+
+from lightning.pytorch import LightningModule, Trainer  # noqa: E402
+from lightning.pytorch.callbacks import ModelCheckpoint  # noqa: E402
+from lightning.pytorch.cli import LightningCLI, SaveConfigCallback  # noqa: E402
+from lightning.pytorch.loggers import CSVLogger, WandbLogger  # noqa: E402
+
+from hilmd.runinfo import run_info  # noqa: E402
+
+RUN_DIR_ENV = "HILMD_RUN_DIR"
+
+
+@dataclass
+class WandbSettings:
+    """W&B logging. ``mode: null`` takes ``$WANDB_MODE`` (``offline`` unless set)."""
+
+    mode: Literal["online", "offline", "disabled"] | None = None
+    project: str = "hilmd"
+    entity: str | None = None
+    group: str | None = None
+    name: str | None = None
+    tags: list[str] = field(default_factory=list)
+
+
+def default_run_dir() -> Path:
+    """A fresh run directory, shared by all ranks of one launch (through ``$HILMD_RUN_DIR``)."""
+    if os.environ.get(RUN_DIR_ENV):
+        return Path(os.environ[RUN_DIR_ENV])
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    return project_root() / "results" / "runs" / f"{stamp}-{os.getpid()}"
+
+
+def parameter_counts(module: LightningModule) -> dict[str, int]:
+    """The model's own per-part report when it has one, else trainable / frozen totals."""
+    if hasattr(module, "parameter_counts"):
+        counts = dict(module.parameter_counts())
+    else:
+        counts = {}
+    seen: set[int] = set()
+    trainable = frozen = 0
+    for p in module.parameters():
+        if id(p) in seen:
+            continue
+        seen.add(id(p))
+        if p.requires_grad:
+            trainable += p.numel()
+        else:
+            frozen += p.numel()
+    counts.setdefault("trainable", trainable)
+    counts.setdefault("frozen", frozen)
+    return counts
+
+
+class RunRecord(SaveConfigCallback):
+    """Writes ``config.yaml`` and ``run_info.json`` into the run's own directory (rank 0)."""
+
+    def __init__(self, parser, config, **kwargs):
+        kwargs.update(save_to_log_dir=False, overwrite=True)
+        super().__init__(parser, config, **kwargs)
+
+    def save_config(self, trainer: Trainer, pl_module: LightningModule, stage: str) -> None:
+        run_dir = Path(trainer.default_root_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config_path = run_dir / self.config_filename
+        with warnings.catch_warnings():  # keep null values: the saved config must be complete
+            warnings.simplefilter("ignore")
+            self.parser.save(self.config, str(config_path), skip_none=False, overwrite=True, multifile=False)
+        counts = parameter_counts(pl_module)
+        seed = self.config.get("seed_everything")
+        info = run_info(stage=stage, seed=seed, run_dir=str(run_dir), parameters=counts)
+        (run_dir / "run_info.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
+        hparams = {f"params/{k}": v for k, v in counts.items()}
+        hparams.update(seed=seed, git_commit=info["git"]["commit"])
+        for logger in trainer.loggers:
+            logger.log_hyperparams(hparams)
+            if isinstance(logger, WandbLogger):
+                experiment = logger.experiment
+                experiment.config.update(
+                    {"resolved_config": self.parser.dump(self.config, format="json")},
+                    allow_val_change=True,
+                )
+                experiment.save(str(config_path), base_path=str(run_dir), policy="now")
+                experiment.save(str(run_dir / "run_info.json"), base_path=str(run_dir), policy="now")
+
+
+class HiLMDCLI(LightningCLI):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("save_config_callback", RunRecord)
+        kwargs.setdefault("seed_everything_default", 0)
+        kwargs.setdefault("subclass_mode_model", True)
+        kwargs.setdefault("subclass_mode_data", True)
+        super().__init__(*args, **kwargs)
+
+    def add_arguments_to_parser(self, parser) -> None:
+        parser.add_argument("--run_dir", type=str | None, default=None, help="this run's own directory")
+        parser.add_argument("--test_after_fit", type=bool, default=False, help="test the final weights after fit")
+        parser.add_argument("--wandb", type=WandbSettings, default=WandbSettings(), help="W&B logging")
+
+    # -- run directory and loggers --------------------------------------------------------------
+    def _cfg(self):
+        return self.config[self.subcommand] if self.subcommand else self.config
+
+    def before_instantiate_classes(self) -> None:
+        cfg = self._cfg()
+        run_dir = Path(cfg.get("run_dir") or default_run_dir()).resolve()
+        cfg["run_dir"] = str(run_dir)
+        os.environ[RUN_DIR_ENV] = str(run_dir)  # DDP children re-launched by Lightning inherit it
+        cfg["trainer"]["default_root_dir"] = str(run_dir)
+        self.run_dir = run_dir
+
+    def _loggers(self) -> list:
+        cfg = self._cfg()
+        settings = cfg.get("wandb")
+        get = (lambda k, d=None: getattr(settings, k, d)) if not isinstance(settings, dict) else settings.get
+        mode = get("mode") or os.environ.get("WANDB_MODE", "offline")
+        loggers: list = [CSVLogger(save_dir=str(self.run_dir), name="csv", version="")]
+        if mode != "disabled":
+            os.environ["WANDB_DIR"] = str(self.run_dir)
+            loggers.append(
+                WandbLogger(
+                    save_dir=str(self.run_dir),
+                    dir=str(self.run_dir),
+                    project=get("project", "hilmd"),
+                    entity=get("entity"),
+                    group=get("group"),
+                    name=get("name") or self.run_dir.name,
+                    tags=list(get("tags") or []),
+                    mode=mode,
+                )
+            )
+        return loggers
+
+    def instantiate_trainer(self, **kwargs) -> Trainer:
+        trainer_cfg = self._get(self.config_init, "trainer", default={})
+        if trainer_cfg.get("logger") in (None, True):
+            kwargs.setdefault("logger", self._loggers())
+        trainer = super().instantiate_trainer(**kwargs)
+        # Checkpoints live in the run directory (not under the first logger's folder).
+        for cb in trainer.checkpoint_callbacks:
+            if isinstance(cb, ModelCheckpoint) and cb.dirpath is None:
+                cb.dirpath = str(self.run_dir / "checkpoints")
+        return trainer
+
+    def after_fit(self) -> None:
+        if self._cfg().get("test_after_fit"):
+            self.trainer.test(self.model, datamodule=self.datamodule)
+
+
+def build_cli(args: list[str] | None = None, run: bool = True) -> HiLMDCLI:
+    """Programmatic entry (the tuner, tests): ``build_cli(["fit", "--config", ...])``."""
+    return HiLMDCLI(args=args, run=run)
+
+
+def main() -> None:
+    HiLMDCLI()
+
+
+if __name__ == "__main__":
+    main()
