@@ -40,6 +40,9 @@ format: install ## ruff format + autofix
 	$(VENV)/bin/ruff format hilmd tests
 	$(VENV)/bin/ruff check --fix hilmd tests
 
+# Targets of the sweeps, stage 0 and the profile live in mk/*.mk, one file per area.
+-include $(sort $(wildcard mk/*.mk))
+
 .PHONY: clean
 clean: ## remove generated run outputs (keeps .venv, data and artifacts)
 	rm -rf results lightning_logs wandb .pytest_cache
