@@ -1,0 +1,139 @@
+"""Detectors of the risk object's box (paper §3.4, Eq. 4-5, Tables qdh, position, eachmodule).
+
+Query-aware detector (Eq. 4-5). H is the LLM's last-layer hidden state at one token (see
+``HiLMD``: by default the answer's last token, the eos, so H has read the whole description).
+For each scale i:
+
+    H_i' = Cross-Attn(H, I_i)                         (Eq. 4)
+    B_i  = MLP(H_i'),   c = Softmax_i(MLP(H_i'))      (Eq. 5)
+
+The cross-attention head is a multi-head attention block (+ residual and LayerNorm), the box MLP
+has three layers with ReLU and ends in a sigmoid over (cx, cy, w, h), converted to a valid
+normalized xyxy box. The score MLP gives one logit per scale; the softmax runs over scales.
+
+Decisions where the paper is silent:
+
+* L_act target: the scale whose box has the highest IoU with the ground truth (computed without
+  gradient). The score thus learns to pick the scale that localises best; cross-entropy on the
+  scale logits.
+* L_box: L1 between each scale's box and the ground truth, averaged over scales
+  (``box_loss: per_scale``, default) -- every scale learns to localise, the score picks one. With
+  ``box_loss: weighted`` the L1 is taken on the score-weighted box sum_i c_i B_i instead.
+* Inference box: the box of the highest-scoring scale (``per_scale``) or the weighted box
+  (``weighted``), so that the box predicted is the one trained.
+* Boxes are regressed in (cx, cy, w, h) through a sigmoid, so every output is inside [0, 1].
+
+Variants: ``detr`` replaces H by one learned query (DETR's decoder query, no instruction); ``mlp``
+regresses the box from H alone ("w/o QDA": no cross-attention to the visual features, L_act = 0).
+With a single scale (``num_scales: 1``, or the visual tokens Z_v as the source for bases without an
+HRS encoder) L_act is identically 0.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def cxcywh_to_xyxy(b: torch.Tensor) -> torch.Tensor:
+    cx, cy, w, h = b.unbind(-1)
+    return torch.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], dim=-1).clamp(0, 1)
+
+
+def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """IoU of matching xyxy boxes, a and b broadcastable ... x 4."""
+    lt = torch.maximum(a[..., :2], b[..., :2])
+    rb = torch.minimum(a[..., 2:], b[..., 2:])
+    inter = (rb - lt).clamp(min=0).prod(-1)
+    area = lambda x: (x[..., 2:] - x[..., :2]).clamp(min=0).prod(-1)  # noqa: E731
+    return inter / (area(a) + area(b) - inter).clamp(min=1e-9)
+
+
+class MLP(nn.Module):
+    def __init__(self, din: int, dhidden: int, dout: int, layers: int = 3):
+        super().__init__()
+        dims = [din] + [dhidden] * (layers - 1) + [dout]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+
+    def forward(self, x):
+        for i, layer in enumerate(self.layers):
+            x = layer(x)
+            if i < len(self.layers) - 1:
+                x = F.relu(x)
+        return x
+
+
+class QueryAwareDetector(nn.Module):
+    """Eq. 4-5. ``learned_query=True`` is the DETR-like variant (a learned query in place of H)."""
+
+    def __init__(self, query_dim: int, feature_dims: list[int], dim: int = 256, num_heads: int = 8,
+                 box_loss: str = "per_scale", learned_query: bool = False):
+        super().__init__()
+        if box_loss not in ("per_scale", "weighted"):
+            raise ValueError(f"detector.box_loss must be per_scale | weighted, got {box_loss!r}")
+        self.num_scales = len(feature_dims)
+        self.box_loss = box_loss
+        self.query = nn.Parameter(torch.randn(1, dim) * 0.02) if learned_query else None
+        self.query_proj = None if learned_query else nn.Linear(query_dim, dim)
+        self.feature_proj = nn.ModuleList(nn.Linear(d, dim) for d in feature_dims)
+        self.attn = nn.MultiheadAttention(dim, num_heads, batch_first=True)
+        self.norm = nn.LayerNorm(dim)
+        self.box_head = MLP(dim, dim, 4, 3)
+        self.score_head = MLP(dim, dim, 1, 3)
+        self.uses_query = not learned_query
+        self.uses_features = True
+
+    def forward(self, h: torch.Tensor, features: list[torch.Tensor]) -> dict[str, torch.Tensor]:
+        """h: B x D_t hidden state; features: per scale B x N_i x D_i -> boxes B x S x 4, logits B x S."""
+        assert len(features) == self.num_scales, (len(features), self.num_scales)
+        b = h.shape[0]
+        q = self.query.expand(b, -1) if self.query is not None else self.query_proj(h)
+        q = q[:, None]                                                        # B x 1 x dim
+        per_scale = []
+        for f, proj in zip(features, self.feature_proj):
+            assert f.shape[0] == b, (f.shape, b)
+            kv = proj(f)
+            out, _ = self.attn(q, kv, kv, need_weights=False)                # Eq. 4
+            per_scale.append(self.norm(q + out)[:, 0])
+        hs = torch.stack(per_scale, dim=1)                                    # B x S x dim
+        boxes = cxcywh_to_xyxy(torch.sigmoid(self.box_head(hs)))              # Eq. 5, B x S x 4
+        logits = self.score_head(hs)[..., 0]                                  # B x S
+        return {"boxes": boxes, "logits": logits}
+
+    def predict(self, out: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.box_loss == "weighted":
+            return (out["logits"].softmax(-1)[..., None] * out["boxes"]).sum(1)
+        idx = out["logits"].argmax(-1)
+        return out["boxes"][torch.arange(len(idx)), idx]
+
+    def loss(self, out: dict[str, torch.Tensor], target: torch.Tensor) -> dict[str, torch.Tensor]:
+        boxes, logits = out["boxes"], out["logits"]
+        with torch.no_grad():
+            act_target = box_iou(boxes, target[:, None]).argmax(-1)           # best-IoU scale
+        loss_act = F.cross_entropy(logits, act_target)
+        if self.box_loss == "weighted":
+            loss_box = F.l1_loss(self.predict(out), target)
+        else:
+            loss_box = F.l1_loss(boxes, target[:, None].expand_as(boxes))
+        return {"loss_act": loss_act, "loss_box": loss_box}
+
+
+class MLPDetector(nn.Module):
+    """"w/o QDA": the box regressed from H alone by the same 3-layer MLP, no cross-attention."""
+
+    def __init__(self, query_dim: int, dim: int = 256):
+        super().__init__()
+        self.box_head = MLP(query_dim, dim, 4, 3)
+        self.num_scales = 0
+        self.uses_query = True
+        self.uses_features = False
+
+    def forward(self, h: torch.Tensor, features=None) -> dict[str, torch.Tensor]:
+        return {"boxes": cxcywh_to_xyxy(torch.sigmoid(self.box_head(h)))[:, None]}
+
+    def predict(self, out):
+        return out["boxes"][:, 0]
+
+    def loss(self, out, target):
+        return {"loss_box": F.l1_loss(out["boxes"][:, 0], target)}

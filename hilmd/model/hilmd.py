@@ -1,0 +1,550 @@
+"""HiLM-D as a LightningModule: the paper's Section 3 assembled from the modules of this package.
+
+Reading order (one training step, ``forward``):
+
+1. HRS encoder (``hrs_encoder.py``): HR frame(s) B x K x 3 x H x W -> scales I_1..I_S, each
+   B x N_i x D_s (K frames averaged); I = concat.
+2. Temporal stream (``vision.py``): frozen CLIP-ViT over the L frames with ST-Adapters (Eq. 1) and
+   P-Adapters (Eq. 2, attending to I) -> V^K, B x N x C.
+3. Projection (``projection.py``): Z_v = project(V^K), B x N_v x D_t.
+4. LLM (``llm.py``): the prompt holds N_v ``<image>`` placeholders (``hilmd.text``); Z_v is
+   scattered into exactly those positions of the input embeddings (count checked), and the LLM
+   reads [Z_v, Z_t, answer] with teacher forcing -> L_cap on the answer tokens.
+5. Detector (``detector.py``, Eq. 4-5): H = the last-layer hidden state at one token queries I
+   (or Z_v without an HRS encoder) -> per-scale boxes and scores -> L_act + L_box.
+6. Loss (``loss.py``, Eq. 6): L = L_cap + lambda_det (L_act + L_box).
+
+Which token is "the last token" H (``detector.token``): by default ``answer_end``, the answer's
+final token (its eos). In training (teacher forcing) that is the eos of the reference answer; at
+inference, after generation, the prompt + generated answer (up to and including its eos, or its
+last token when ``max_new_tokens`` cut it) are run through the LLM once more and H is read at the
+same place. H thus has read the whole multimodal context *and* the description that names the
+risk object, in training and inference alike. ``prompt_end`` takes the last prompt token instead
+(it does not depend on the answer, so training and inference see exactly the same H).
+
+Trainable parameters are declared in ONE place, ``_param_group``; everything else is frozen,
+gets ``requires_grad=False`` and stays in eval mode (``train``). Checkpoints hold the trainable
+parameters (and the buffers of modules that own trainable parameters, e.g. BatchNorm statistics)
+only; ``load_state_dict`` is strict on exactly those keys.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import asdict, is_dataclass
+
+import lightning as L
+import torch
+from torch import nn
+
+from hilmd.text import BinBoxText, BoxText, TextProcessor, check_labels
+
+from .detector import MLPDetector, QueryAwareDetector
+from .hrs_encoder import HRSEncoder, build_backbone
+from .llm import LanguageModel, build_causal_lm, build_tokenizer
+from .loss import Criterion
+from .p_adapter import PAdapter, p_adapter_blocks
+from .projection import LinearProjection, QFormerProjection, build_qformer
+from .settings import (
+    DetectorSettings,
+    GenerationSettings,
+    LLMSettings,
+    LossSettings,
+    OptimSettings,
+    ProjectionSettings,
+    PromptSettings,
+    SpatialSettings,
+    VisionSettings,
+)
+from .vision import TemporalStream, build_vit
+
+DETECTORS = ("query_aware", "detr", "mlp", "llm_numeric", "llm_vocab")
+
+
+def _as(cls, value):
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if is_dataclass(value):
+        return cls(**asdict(value))
+    if isinstance(value, Mapping):
+        return cls(**value)
+    raise TypeError(f"expected {cls.__name__} or a dict, got {type(value).__name__}")
+
+
+class HiLMD(L.LightningModule):
+    def __init__(
+        self,
+        vision: VisionSettings = VisionSettings(),  # noqa: B008 (dataclass defaults, never mutated)
+        spatial: SpatialSettings = SpatialSettings(),  # noqa: B008
+        projection: ProjectionSettings = ProjectionSettings(),  # noqa: B008
+        llm: LLMSettings = LLMSettings(),  # noqa: B008
+        detector: DetectorSettings = DetectorSettings(),  # noqa: B008
+        loss: LossSettings = LossSettings(),  # noqa: B008
+        optim: OptimSettings = OptimSettings(),  # noqa: B008
+        generation: GenerationSettings = GenerationSettings(),  # noqa: B008
+        prompt: PromptSettings = PromptSettings(),  # noqa: B008
+    ):
+        super().__init__()
+        vision, spatial = _as(VisionSettings, vision), _as(SpatialSettings, spatial)
+        projection, llm = _as(ProjectionSettings, projection), _as(LLMSettings, llm)
+        detector, loss = _as(DetectorSettings, detector), _as(LossSettings, loss)
+        optim, generation = _as(OptimSettings, optim), _as(GenerationSettings, generation)
+        prompt = _as(PromptSettings, prompt)
+        self.save_hyperparameters({k: asdict(v) for k, v in dict(
+            vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector, loss=loss,
+            optim=optim, generation=generation, prompt=prompt).items()})
+        self.settings = dict(vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector,
+                             loss=loss, optim=optim, generation=generation, prompt=prompt)
+        if detector.type not in DETECTORS:
+            raise ValueError(f"detector.type must be one of {DETECTORS}, got {detector.type!r}")
+        if detector.token not in ("answer_end", "prompt_end"):
+            raise ValueError(f"detector.token must be answer_end | prompt_end, got {detector.token!r}")
+        self.detector_type = detector.type
+
+        # -- LLM and tokenizer ------------------------------------------------------------------
+        if llm.kind not in ("causal_lm", "text_decoder"):
+            raise ValueError(f"llm.kind must be causal_lm | text_decoder, got {llm.kind!r}")
+        if llm.kind == "text_decoder" and llm.pretrained:
+            raise ValueError("llm.kind text_decoder is trained from scratch: llm.pretrained must be null")
+        tokenizer = build_tokenizer(llm.tokenizer or llm.pretrained)
+        lm = build_causal_lm(llm.config, llm.pretrained, vocab_size=len(tokenizer), dtype=llm.dtype)
+        training = "full" if llm.kind == "text_decoder" else llm.training
+        self.llm = LanguageModel(lm, tokenizer, training, llm.lora_r, llm.lora_alpha, llm.lora_dropout,
+                                 llm.lora_target_modules)
+        llm_dim = self.llm.dim
+
+        # -- spatial perception stream: HRS encoder + P-Adapters ----------------------------------
+        self.spatial_encoder: HRSEncoder | None = None
+        p_adapters: dict[int, PAdapter] = {}
+        vit = build_vit(vision.kind, vision.config, vision.pretrained)
+        if spatial.enabled:
+            backbone = build_backbone(spatial.encoder, spatial.config, spatial.pretrained)
+            self.spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
+            n_blocks = len(vit.encoder.layers)
+            blocks = (list(spatial.p_adapter_blocks) if spatial.p_adapter_blocks is not None
+                      else p_adapter_blocks(n_blocks, spatial.num_p_adapters))
+            p_adapters = {b: PAdapter(vit.config.hidden_size, spatial.dim, spatial.num_heads, spatial.alpha_gate)
+                          for b in blocks}
+
+        # -- temporal reasoning stream: frozen ViT + ST-Adapters (+ P-Adapters) -------------------
+        self.vision = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter,
+                                     vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
+                                     p_adapters, vision.pool_tokens)
+
+        # -- projection ---------------------------------------------------------------------------
+        if projection.type == "linear":
+            if projection.instruction_aware:
+                raise ValueError("projection.instruction_aware needs projection.type: qformer")
+            self.projection = LinearProjection(self.vision.dim, llm_dim, self.vision.num_tokens)
+        elif projection.type == "qformer":
+            qformer = build_qformer(self.vision.dim, projection.config, projection.pretrained,
+                                    projection.instruction_aware)
+            self.projection = QFormerProjection(qformer, self.vision.dim, llm_dim, projection.num_query_tokens,
+                                                self.vision.num_frames, projection.instruction_aware)
+        else:
+            raise ValueError(f"projection.type must be linear | qformer, got {projection.type!r}")
+        self.num_visual_tokens = self.projection.num_tokens
+
+        # -- text side: placeholders, answer mask, boxes as text ----------------------------------
+        box_text = {"llm_numeric": BoxText(), "llm_vocab": BinBoxText(detector.num_bins)}.get(detector.type)
+        self.text_processor = TextProcessor(tokenizer, self.num_visual_tokens, prompt.text, prompt.template,
+                                            box_text, prompt.max_answer_tokens)
+        self.llm.extend_vocab(len(tokenizer))
+        if detector.type == "llm_vocab":
+            first_bin = tokenizer.convert_tokens_to_ids("<bin_0>")
+            if first_bin < self.llm.base_vocab:
+                raise ValueError("llm_vocab: the bin tokens fall inside the LLM's base embedding matrix "
+                                 f"(id {first_bin} < {self.llm.base_vocab}); their rows could not train alone")
+        self.llm.apply_training_mode()
+
+        # -- detector -----------------------------------------------------------------------------
+        self.detector: nn.Module | None = None
+        self.detector_source: str | None = None
+        if detector.type in ("query_aware", "detr"):
+            source = detector.source
+            if source == "auto":
+                source = "hrs" if self.spatial_encoder is not None else "visual_tokens"
+            if source == "hrs":
+                if self.spatial_encoder is None:
+                    raise ValueError("detector.source: hrs needs spatial.enabled: true")
+                dims = [spatial.dim] * spatial.num_scales
+            elif source == "visual_tokens":
+                dims = [llm_dim]
+            else:
+                raise ValueError(f"detector.source must be auto | hrs | visual_tokens, got {source!r}")
+            self.detector_source = source
+            self.detector = QueryAwareDetector(llm_dim, dims, detector.dim, detector.num_heads, detector.box_loss,
+                                               learned_query=detector.type == "detr")
+        elif detector.type == "mlp":
+            self.detector = MLPDetector(llm_dim, detector.dim)
+        self.criterion = Criterion(loss.lambda_det, loss.mode)
+
+        self._declare_trainable()
+        self._eval_preds: list[dict] = []
+        self._eval_anns: list[dict] = []
+
+    # =========================================================================================
+    # which parameters train: declared here and nowhere else
+    # =========================================================================================
+    def _param_group(self, name: str) -> str | None:
+        """The optimizer group of a parameter ('mllm' | 'spatial'), or None when it is frozen."""
+        if name.startswith("spatial_encoder.") or name.startswith("vision.p_adapters."):
+            return "spatial"
+        if name.startswith("detector."):
+            return "spatial"
+        if name.startswith("vision.st_adapters.") or name.startswith("projection."):
+            return "mllm"
+        if name.startswith("vision.vit."):
+            return None
+        if name.startswith("llm."):
+            mode = self.llm.training_mode
+            if mode == "full":
+                return "mllm"
+            if name.startswith("llm.added."):
+                return "mllm" if self.detector_type == "llm_vocab" else None
+            if mode == "lora" and "lora_" in name:
+                return "mllm"
+            return None
+        raise KeyError(f"parameter {name!r} is not declared trainable or frozen")
+
+    def _declare_trainable(self) -> None:
+        for name, p in self.named_parameters():
+            p.requires_grad_(self._param_group(name) is not None)
+
+    def trainable_parameter_groups(self) -> dict[str, list[tuple[str, nn.Parameter]]]:
+        groups: dict[str, list[tuple[str, nn.Parameter]]] = {"mllm": [], "spatial": []}
+        for name, p in self.named_parameters():
+            g = self._param_group(name)
+            if g is not None:
+                groups[g].append((name, p))
+        return groups
+
+    def _frozen_modules(self) -> list[nn.Module]:
+        mods: list[nn.Module] = [self.vision.vit]
+        if self.llm.training_mode != "full":
+            mods.append(self.llm.model)
+        return mods
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        for m in self._frozen_modules():
+            m.eval()
+        if mode and self.llm.training_mode == "lora":
+            for name, m in self.llm.model.named_modules():
+                if "lora_dropout" in name:
+                    m.train()
+        return self
+
+    def _part(self, name: str) -> str:
+        if name.startswith("vision.st_adapters."):
+            return "st_adapters"
+        if name.startswith("vision.p_adapters."):
+            return "p_adapters"
+        if name.startswith("vision."):
+            return "vision"
+        if name.startswith("spatial_encoder."):
+            return "hrs_encoder"
+        if name.startswith("llm.added."):
+            return "added_tokens"
+        if name.startswith("llm.") and "lora_" in name:
+            return "lora"
+        return name.split(".", 1)[0]   # llm, projection, detector
+
+    def parameter_counts(self) -> dict[str, dict[str, int]]:
+        """Parameters per part ({'total', 'trainable'}), plus 'all'."""
+        counts: dict[str, dict[str, int]] = {}
+        for name, p in self.named_parameters():
+            c = counts.setdefault(self._part(name), {"total": 0, "trainable": 0})
+            c["total"] += p.numel()
+            c["trainable"] += p.numel() if p.requires_grad else 0
+        counts["all"] = {k: sum(c[k] for c in counts.values()) for k in ("total", "trainable")}
+        return counts
+
+    # =========================================================================================
+    # checkpoints: trainable weights only
+    # =========================================================================================
+    def _trainable_keys(self) -> set[str]:
+        keys = {n for n, p in self.named_parameters() if p.requires_grad}
+        for mod_name, mod in self.named_modules():
+            if any(p.requires_grad for p in mod.parameters(recurse=False)):
+                prefix = f"{mod_name}." if mod_name else ""
+                keys.update(prefix + b for b, _ in mod.named_buffers(recurse=False)
+                            if b not in mod._non_persistent_buffers_set)
+        return keys
+
+    def state_dict(self, *args, destination=None, prefix: str = "", keep_vars: bool = False):
+        full = super().state_dict(destination=None, prefix="", keep_vars=keep_vars)
+        keys = self._trainable_keys()
+        out = destination if destination is not None else type(full)()
+        for k, v in full.items():
+            if k in keys:
+                out[prefix + k] = v
+        return out
+
+    def load_state_dict(self, state_dict: Mapping[str, torch.Tensor], strict: bool = True, assign: bool = False):
+        expected = {k: v for k, v in super().state_dict().items() if k in self._trainable_keys()}
+        missing = sorted(set(expected) - set(state_dict))
+        unexpected = sorted(set(state_dict) - set(expected))
+        shapes = sorted(f"{k}: checkpoint {tuple(state_dict[k].shape)} vs model {tuple(expected[k].shape)}"
+                        for k in set(expected) & set(state_dict) if state_dict[k].shape != expected[k].shape)
+        if strict and (missing or unexpected or shapes):
+            raise RuntimeError(
+                "the checkpoint does not match this model's trainable weights (was it saved from another "
+                f"config?)\n  missing keys: {missing}\n  unexpected keys: {unexpected}\n  shape mismatches: {shapes}"
+            )
+        loadable = {k: v for k, v in state_dict.items() if k in expected and v.shape == expected[k].shape}
+        result = super().load_state_dict(loadable, strict=False, assign=assign)
+        return type(result)(missing, unexpected)
+
+    # =========================================================================================
+    # the model
+    # =========================================================================================
+    def encode_visual(self, batch: dict) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        """-> Z_v (B x N_v x D_t) and the spatial scales I_i (or None without an HRS encoder)."""
+        scales = self.spatial_encoder(batch["hr"]) if self.spatial_encoder is not None else None
+        spatial = torch.cat(scales, dim=1) if scales is not None else None
+        v = self.vision(batch["video"], spatial if self.vision.p_adapters is not None else None)
+        instruction = instruction_mask = None
+        if self.projection.instruction_aware:
+            ids = batch["gen_input_ids"]
+            instruction = self.llm.embed(ids)
+            instruction_mask = batch["gen_attention_mask"] * (ids != self.text_processor.image_token_id)
+        z_v = self.projection(v, instruction, instruction_mask)
+        b = batch["video"].shape[0]
+        assert z_v.shape == (b, self.num_visual_tokens, self.llm.dim), (z_v.shape, self.num_visual_tokens)
+        return z_v, scales
+
+    def embed_with_visual(self, input_ids: torch.Tensor, z_v: torch.Tensor) -> torch.Tensor:
+        """Text embeddings with Z_v scattered into the <image> placeholder positions."""
+        emb = self.llm.embed(input_ids)
+        mask = input_ids == self.text_processor.image_token_id
+        per_row = mask.sum(dim=1)
+        b, n = z_v.shape[:2]
+        if int(mask.sum()) != b * n or bool((per_row != n).any()):
+            raise ValueError(
+                f"visual placeholders {per_row.tolist()} per row do not match {n} visual tokens per sample "
+                f"(B x N_v = {b} x {n} = {b * n})"
+            )
+        return emb.masked_scatter(mask[..., None], z_v.to(emb.dtype))
+
+    def _detector_features(self, z_v, scales) -> list[torch.Tensor] | None:
+        if self.detector is None or not self.detector.uses_features:
+            return None
+        return list(scales) if self.detector_source == "hrs" else [z_v]
+
+    def _run_detector(self, h: torch.Tensor | None, feats: list[torch.Tensor] | None) -> dict:
+        if self.criterion.detach_detector_inputs:
+            h = h.detach() if h is not None else None
+            feats = [f.detach() for f in feats] if feats is not None else None
+        if h is None:
+            h = torch.zeros(feats[0].shape[0], self.llm.dim, device=feats[0].device)
+        feats = [f.float() for f in feats] if feats is not None else None
+        return self.detector(h.float(), feats)
+
+    def forward(self, batch: dict) -> tuple[dict[str, torch.Tensor], dict | None]:
+        """One teacher-forced pass -> (named losses, detector outputs)."""
+        input_ids, labels, attn = batch["input_ids"], batch["labels"], batch["attention_mask"]
+        check_labels(labels, input_ids, self.text_processor.image_token_id)
+        z_v, scales = self.encode_visual(batch)
+        emb = self.embed_with_visual(input_ids, z_v)
+        out = self.llm(emb, attn)
+        losses = {"loss_cap": Criterion.caption_loss(out.logits, labels)}
+        det_out = None
+        if self.detector is not None:
+            h = None
+            if self.detector.uses_query:
+                supervised = labels != -100
+                idx = torch.arange(labels.shape[1], device=labels.device).expand_as(labels)
+                if self.settings["detector"].token == "answer_end":
+                    pos = torch.where(supervised, idx, -1).max(dim=1).values
+                else:
+                    pos = torch.where(supervised, idx, labels.shape[1]).min(dim=1).values - 1
+                h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
+            det_out = self._run_detector(h, self._detector_features(z_v, scales))
+            has_box = batch["has_box"]
+            if bool(has_box.any()):
+                sel = {k: v[has_box] for k, v in det_out.items()}
+                losses.update(self.detector.loss(sel, batch["box"][has_box].float()))
+            else:  # keep every detector parameter in the graph (DDP) with a zero loss
+                zero = sum(v.sum() for v in det_out.values()) * 0.0
+                losses.update({k: zero for k in self.detector.loss(det_out, det_out["boxes"][:, 0].detach())})
+        return self.criterion(losses), det_out
+
+    # =========================================================================================
+    # generation
+    # =========================================================================================
+    @torch.no_grad()
+    def generate(self, batch: dict) -> list[dict]:
+        """Greedy (by default) decoding -> [{"id", "image_id", "caption", "boxes"}], boxes in [0, 1]."""
+        g = self.settings["generation"]
+        tp = self.text_processor
+        z_v, scales = self.encode_visual(batch)
+        ids, attn = batch["gen_input_ids"], batch["gen_attention_mask"]
+        emb = self.embed_with_visual(ids, z_v)
+        gen = self.llm.generate(
+            emb, attn, max_new_tokens=g.max_new_tokens, num_beams=g.num_beams, do_sample=g.do_sample,
+            repetition_penalty=g.repetition_penalty, eos_token_id=tp.eos_token_id, pad_token_id=tp.pad_token_id,
+            suppress_tokens=[tp.image_token_id], use_cache=True,
+        )
+        b = ids.shape[0]
+        lengths = []
+        for row in gen.tolist():
+            lengths.append(row.index(tp.eos_token_id) + 1 if tp.eos_token_id in row else len(row))
+        boxes = [None] * b
+        if self.detector is not None:
+            h = None
+            if self.detector.uses_query:
+                h = self._hidden_after_generation(emb, attn, gen, lengths)
+            det_out = self._run_detector(h, self._detector_features(z_v, scales))
+            boxes = self.detector.predict(det_out).clamp(0, 1).tolist()
+        preds = []
+        for i in range(b):
+            caption, text_box = tp.decode(gen[i, : lengths[i]])
+            box = boxes[i] if self.detector is not None else text_box
+            preds.append({"id": batch["id"][i], "image_id": batch["image_id"][i], "caption": caption,
+                          "boxes": [float(v) for v in box] if box is not None else None})
+        return preds
+
+    def _hidden_after_generation(self, emb, attn, gen, lengths) -> torch.Tensor:
+        """H at the detector's token after generation (same place as in training)."""
+        tp_len = emb.shape[1]
+        if self.settings["detector"].token == "prompt_end" or max(lengths) == 0:
+            full, mask = emb, attn
+            pos = torch.full((emb.shape[0],), tp_len - 1, device=emb.device)
+        else:
+            gmax = max(lengths)
+            gen_ids = gen[:, :gmax].clone()
+            gen_mask = torch.zeros_like(gen_ids, dtype=attn.dtype)
+            for i, n in enumerate(lengths):
+                gen_mask[i, :n] = 1
+            gen_ids[gen_mask == 0] = self.text_processor.pad_token_id
+            full = torch.cat([emb, self.llm.embed(gen_ids).to(emb.dtype)], dim=1)
+            mask = torch.cat([attn, gen_mask], dim=1)
+            pos = torch.tensor([tp_len + n - 1 for n in lengths], device=emb.device)
+        hidden = self.llm(full, mask).hidden_states[-1]
+        return hidden[torch.arange(len(pos), device=pos.device), pos]
+
+    # =========================================================================================
+    # Lightning hooks
+    # =========================================================================================
+    def training_step(self, batch, batch_idx):
+        losses, _ = self(batch)
+        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, prog_bar=False,
+                      batch_size=batch["video"].shape[0])
+        self.log("train/loss", losses["loss"].detach(), prog_bar=True, batch_size=batch["video"].shape[0])
+        return losses["loss"]
+
+    def _eval_step(self, stage: str, batch) -> None:
+        losses, _ = self(batch)
+        self.log(f"{stage}/loss", losses["loss"], sync_dist=True, batch_size=batch["video"].shape[0])
+        self._eval_preds.extend(self.generate(batch))
+        for i in range(batch["video"].shape[0]):
+            ann = {"id": batch["id"][i], "image_id": batch["image_id"][i], "caption": batch["caption"][i]}
+            if bool(batch["has_box"][i]):
+                ann["boxes"] = [float(v) for v in batch["box"][i].tolist()]
+            self._eval_anns.append(ann)
+
+    def validation_step(self, batch, batch_idx):
+        self._eval_step("val", batch)
+
+    def test_step(self, batch, batch_idx):
+        self._eval_step("test", batch)
+
+    def predict_step(self, batch, batch_idx, dataloader_idx=0):
+        return self.generate(batch)
+
+    def on_validation_epoch_start(self):
+        self._eval_preds, self._eval_anns = [], []
+
+    on_test_epoch_start = on_validation_epoch_start
+
+    def on_validation_epoch_end(self):
+        self._finish_eval("val")
+
+    def on_test_epoch_end(self):
+        self._finish_eval("test")
+
+    def _finish_eval(self, stage: str) -> None:
+        if self.trainer.sanity_checking:
+            self._eval_preds, self._eval_anns = [], []
+            return
+        preds, anns = self._eval_preds, self._eval_anns
+        dist = torch.distributed.is_available() and torch.distributed.is_initialized()
+        if dist and torch.distributed.get_world_size() > 1:
+            gathered: list = [None] * torch.distributed.get_world_size()
+            torch.distributed.all_gather_object(gathered, (preds, anns))
+            seen, preds, anns = set(), [], []
+            for p_list, a_list in gathered:       # DistributedSampler pads with repeats: keep one per id
+                for p, a in zip(p_list, a_list):
+                    if p["id"] not in seen:
+                        seen.add(p["id"])
+                        preds.append(p)
+                        anns.append(a)
+        metrics = [None]
+        if self.trainer.is_global_zero:
+            metrics[0] = self._compute_and_write(stage, preds, anns)
+        if dist and torch.distributed.get_world_size() > 1:
+            torch.distributed.broadcast_object_list(metrics, src=0)
+        for k, v in (metrics[0] or {}).items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)):
+                self.log(f"{stage}/{k}", float(v), sync_dist=False)
+        self._eval_preds, self._eval_anns = [], []
+
+    def _compute_and_write(self, stage: str, preds: list[dict], anns: list[dict]) -> dict:
+        from hilmd.evaluation import compute_metrics
+
+        size_bins = (0.001024, 0.009216)
+        n_missing = sum(1 for p, a in zip(preds, anns) if "boxes" in a and p["boxes"] is None)
+        scored = [p if p["boxes"] is not None else {**p, "boxes": [0.0, 0.0, 0.0, 0.0]} for p in preds]
+        metrics = dict(compute_metrics(anns, scored, size_bins=size_bins))
+        g = self.settings["generation"]
+        metrics.setdefault("n_missing", n_missing)
+        metrics["size_bins"] = list(size_bins)
+        metrics["decoding"] = {"num_beams": g.num_beams, "do_sample": g.do_sample,
+                               "max_new_tokens": g.max_new_tokens, "repetition_penalty": g.repetition_penalty}
+        root = self.trainer.default_root_dir
+        os.makedirs(root, exist_ok=True)
+        with open(os.path.join(root, f"{stage}_predictions.json"), "w") as f:
+            json.dump(preds, f, indent=1)
+        with open(os.path.join(root, f"{stage}_metrics.json"), "w") as f:
+            json.dump(metrics, f, indent=1)
+        return metrics
+
+    # =========================================================================================
+    # optimisation: AdamW, two learning rates, cosine with optional warmup
+    # =========================================================================================
+    def configure_optimizers(self):
+        o = self.settings["optim"]
+        lrs = {"mllm": o.lr_mllm, "spatial": o.lr_spatial}
+        param_groups = []
+        for group, params in self.trainable_parameter_groups().items():
+            decay = [p for n, p in params if p.ndim >= 2]
+            no_decay = [p for n, p in params if p.ndim < 2]     # biases, norms, alpha, scale embeddings
+            for ps, wd, suffix in ((decay, o.weight_decay, ""), (no_decay, 0.0, "_no_decay")):
+                if ps:
+                    param_groups.append({"params": ps, "lr": lrs[group], "weight_decay": wd, "name": group + suffix})
+        if not param_groups:
+            raise ValueError("nothing to train: every parameter is frozen")
+        optimizer = torch.optim.AdamW(param_groups, betas=tuple(o.betas))
+        if o.scheduler == "constant" and o.warmup_steps == 0:
+            return optimizer
+        if o.scheduler not in ("cosine", "constant"):
+            raise ValueError(f"optim.scheduler must be cosine | constant, got {o.scheduler!r}")
+        total = o.max_steps or int(self.trainer.estimated_stepping_batches)
+        warm, floor, cosine = o.warmup_steps, o.min_lr_ratio, o.scheduler == "cosine"
+
+        def factor(step: int) -> float:
+            if warm and step < warm:
+                return (step + 1) / warm
+            if not cosine:
+                return 1.0
+            t = min(max(step - warm, 0) / max(total - warm, 1), 1.0)
+            return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t))
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}

@@ -1,0 +1,199 @@
+"""High-resolution spatial (HRS) encoder: multi-scale tokens I = [I_1, I_2, I_3] (paper §3.2).
+
+The paper's encoder is a ResNet-style CNN: a 7x7 stride-2 stem (+ 3x3 max-pool), then four
+residual stages 64 -> 128 -> 256 -> 512 whose first block has a stride-2 3x3 convolution that
+doubles the channels and halves the map. Stages 2, 3, 4 give I_1, I_2, I_3 at 1/8, 1/16, 1/32 of
+the HR frame. Each scale is projected to a common width ``dim`` by a 1x1 convolution, a learned
+scale embedding is added (so that tokens of different scales stay distinguishable once
+concatenated), and the maps are flattened: I_i is B x (H_i W_i) x dim, I is their concatenation.
+
+Backbones share one small interface (timm's ``features_only`` in spirit): ``forward(x)`` returns
+the feature maps at strides ``(8, 16, 32)`` and ``channels`` names their widths.
+
+* ``HRSResNet`` — the paper's CNN (ours, random init; BatchNorm).
+* ``HFResNetBackbone`` — transformers ``ResNetModel`` (ResNet-50/101 of Table HRES), stages 2-4.
+* ``HFViTBackbone`` — transformers ``ViTModel`` (ViT-B/L of Table HRES). A plain ViT has one
+  grid at stride 16 (its patch size p); we feed three scales ViTDet-style by resampling that
+  grid: bilinear x(p/8) upsampling for stride 8, the grid itself for stride p=16, average pooling
+  for stride 32. The ViT therefore brings no extra detail at 1/8 -- which is the point of the
+  comparison (no vision-specific prior).
+* ``PatchEmbedBackbone`` — "w/o HRES" (Table eachmodule): the HR frame still enters, but only as
+  linear patch embeddings (one strided conv per scale, kernel = stride), with no convolutional
+  hierarchy or inductive bias beyond the patching.
+
+``num_scales`` k in 1..3 keeps the k finest scales (Table multiscale: I_1; I_1, I_2; all three).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+STRIDES = (8, 16, 32)
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class BasicBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.shortcut = None
+        if stride != 1 or cin != cout:
+            self.shortcut = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        y = F.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return F.relu(y + (x if self.shortcut is None else self.shortcut(x)))
+
+
+class HRSResNet(nn.Module):
+    """The paper's CNN: 7x7 stem, four residual stages (64, 128, 256, 512), outputs at 1/8..1/32."""
+
+    def __init__(self, widths: tuple[int, ...] = (64, 128, 256, 512), depths: tuple[int, ...] = (2, 2, 2, 2)):
+        super().__init__()
+        if len(widths) != 4 or len(depths) != 4:
+            raise ValueError(f"HRSResNet needs four stages, got widths={widths} depths={depths}")
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, widths[0], 7, 2, 3, bias=False), nn.BatchNorm2d(widths[0]), nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2, 1),
+        )
+        stages, cin = [], widths[0]
+        for i, (w, d) in enumerate(zip(widths, depths)):
+            blocks = [BasicBlock(cin, w, 1 if i == 0 else 2)] + [BasicBlock(w, w, 1) for _ in range(d - 1)]
+            stages.append(nn.Sequential(*blocks))
+            cin = w
+        self.stages = nn.ModuleList(stages)
+        self.channels = tuple(widths[1:])
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        x = self.stem(x)                     # 1/4
+        feats = []
+        for i, stage in enumerate(self.stages):
+            x = stage(x)                     # 1/4, 1/8, 1/16, 1/32
+            if i >= 1:
+                feats.append(x)
+        return feats
+
+
+class HFResNetBackbone(nn.Module):
+    """transformers ``ResNetModel``; its stages 2, 3, 4 are the maps at 1/8, 1/16, 1/32."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+        self.channels = tuple(model.config.hidden_sizes[1:])
+
+    def forward(self, x):
+        hidden = self.model(pixel_values=x, output_hidden_states=True).hidden_states
+        return list(hidden[-3:])
+
+
+class HFViTBackbone(nn.Module):
+    """transformers ``ViTModel``: one stride-p grid resampled to strides 8, 16, 32 (ViTDet-like)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+        self.patch = model.config.patch_size
+        self.channels = (model.config.hidden_size,) * 3
+
+    def forward(self, x):
+        h, w = x.shape[-2:]
+        tokens = self.model(pixel_values=x, interpolate_pos_encoding=True).last_hidden_state[:, 1:]
+        gh, gw = h // self.patch, w // self.patch
+        assert tokens.shape[1] == gh * gw, (tokens.shape, gh, gw)
+        grid = tokens.transpose(1, 2).reshape(x.shape[0], -1, gh, gw)
+        return [_resample(grid, (max(h // s, 1), max(w // s, 1))) for s in STRIDES]
+
+
+class PatchEmbedBackbone(nn.Module):
+    """"w/o HRES": linear patch embeddings of the HR frame at strides 8, 16, 32, no CNN hierarchy."""
+
+    def __init__(self, dim: int = 64):
+        super().__init__()
+        self.embeds = nn.ModuleList(nn.Conv2d(3, dim, s, s) for s in STRIDES)
+        self.channels = (dim,) * 3
+
+    def forward(self, x):
+        return [e(x) for e in self.embeds]
+
+
+def _resample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    if tuple(x.shape[-2:]) == size:
+        return x
+    if size[0] > x.shape[-2]:
+        return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+    return F.adaptive_avg_pool2d(x, size)
+
+
+class HRSEncoder(nn.Module):
+    """Backbone + per-scale 1x1 projection + scale embedding -> list of I_i (B x N_i x dim)."""
+
+    def __init__(self, backbone: nn.Module, num_scales: int = 3, dim: int = 256,
+                 mean=IMAGENET_MEAN, std=IMAGENET_STD):
+        super().__init__()
+        if not 1 <= num_scales <= 3:
+            raise ValueError(f"num_scales must be 1, 2 or 3, got {num_scales}")
+        self.backbone = backbone
+        self.num_scales = num_scales
+        self.dim = dim
+        self.proj = nn.ModuleList(nn.Conv2d(c, dim, 1) for c in backbone.channels[:num_scales])
+        self.scale_embed = nn.Parameter(torch.zeros(num_scales, dim))
+        nn.init.normal_(self.scale_embed, std=0.02)
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, hr: torch.Tensor) -> list[torch.Tensor]:
+        """hr: B x K x 3 x H x W in [0, 1]. K HR frames are encoded and averaged per scale."""
+        if hr.ndim != 5 or hr.shape[2] != 3:
+            raise ValueError(f"hr must be B x K x 3 x H x W, got {tuple(hr.shape)}")
+        b, k = hr.shape[:2]
+        x = (hr.flatten(0, 1) - self.mean) / self.std
+        feats = self.backbone(x)[: self.num_scales]
+        scales = []
+        for i, (f, proj) in enumerate(zip(feats, self.proj)):
+            t = proj(f).flatten(2).transpose(1, 2)                         # BK x N_i x dim
+            t = t.view(b, k, t.shape[1], self.dim).mean(dim=1)            # average the K HR frames
+            scales.append(t + self.scale_embed[i])
+        return scales
+
+
+def build_backbone(encoder: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
+    """``hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none`` -> a multi-scale backbone.
+
+    ``config`` holds kwargs of the random config (``HRSResNet`` widths/depths, ``ResNetConfig``,
+    ``ViTConfig``); ``pretrained`` is a local directory for ``from_pretrained``.
+    """
+    config = dict(config or {})
+    if encoder == "hrs_resnet":
+        if pretrained:
+            raise ValueError("hrs_resnet is the paper's CNN, trained from scratch; it has no pretrained weights")
+        return HRSResNet(tuple(config.get("widths", (64, 128, 256, 512))), tuple(config.get("depths", (2, 2, 2, 2))))
+    if encoder == "none":
+        return PatchEmbedBackbone(int(config.get("dim", 64)))
+    if encoder in ("resnet50", "resnet101"):
+        from transformers import ResNetConfig, ResNetModel
+
+        if pretrained:
+            return HFResNetBackbone(ResNetModel.from_pretrained(pretrained))
+        defaults = {"resnet50": [3, 4, 6, 3], "resnet101": [3, 4, 23, 3]}[encoder]
+        kw = {"depths": defaults, "layer_type": "bottleneck", "hidden_sizes": [256, 512, 1024, 2048]} | config
+        return HFResNetBackbone(ResNetModel(ResNetConfig(**kw)))
+    if encoder in ("vit_b", "vit_l"):
+        from transformers import ViTConfig, ViTModel
+
+        if pretrained:
+            return HFViTBackbone(ViTModel.from_pretrained(pretrained, add_pooling_layer=False))
+        defaults = {
+            "vit_b": {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072},
+            "vit_l": {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096},
+        }[encoder]
+        kw = defaults | {"patch_size": 16, "image_size": 224} | config
+        return HFViTBackbone(ViTModel(ViTConfig(**kw), add_pooling_layer=False))
+    raise ValueError(f"unknown spatial.encoder {encoder!r}: hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none")

@@ -1,0 +1,51 @@
+"""The training objective (paper Eq. 6): L = L_cap + lambda_det * (L_act + L_box).
+
+* L_cap: cross-entropy of the LLM's next-token prediction on the answer tokens only (``labels``
+  is -100 on the visual placeholders, the prompt and padding); mean over supervised tokens.
+* L_act, L_box: the detector's losses (``detector.py``), over samples that have a box.
+
+Returned as a named dict (DETR style): ``loss``, ``loss_cap`` and, when a detector head exists,
+``loss_act`` and ``loss_box``, weighted by ``weights()``.
+
+``mode: independent`` (Table joint, "independent"): the two tasks are trained in one run but
+without exchanging gradients -- the detector's inputs (the hidden state H and the visual features
+it attends to) are detached, so L_det trains only the detector head and the caption branch
+(adapters, projection, LLM / LoRA, spatial stream) trains on L_cap alone. ``joint`` lets L_det's
+gradient flow into everything that produced H and I. The detaching itself happens in
+``HiLMD.forward``, which asks ``Criterion.detach_detector_inputs``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from hilmd.text import IGNORE_INDEX
+
+
+class Criterion:
+    def __init__(self, lambda_det: float = 2.0, mode: str = "joint"):
+        if mode not in ("joint", "independent"):
+            raise ValueError(f"loss.mode must be joint | independent, got {mode!r}")
+        self.lambda_det = float(lambda_det)
+        self.mode = mode
+
+    @property
+    def detach_detector_inputs(self) -> bool:
+        return self.mode == "independent"
+
+    def weights(self) -> dict[str, float]:
+        return {"loss_cap": 1.0, "loss_act": self.lambda_det, "loss_box": self.lambda_det}
+
+    @staticmethod
+    def caption_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Shifted CE: position t predicts token t+1; only answer tokens count."""
+        assert logits.shape[:2] == labels.shape, (logits.shape, labels.shape)
+        return F.cross_entropy(
+            logits[:, :-1].flatten(0, 1).float(), labels[:, 1:].flatten(), ignore_index=IGNORE_INDEX
+        )
+
+    def __call__(self, losses: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        w = self.weights()
+        total = sum(w[k] * v for k, v in losses.items())
+        return {"loss": total, **losses}

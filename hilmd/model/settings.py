@@ -1,0 +1,106 @@
+"""Typed settings groups of ``HiLMD`` (one dataclass per group; every ablation axis is one field).
+
+From YAML through LightningCLI: ``model.init_args.spatial.num_p_adapters: 3`` and so on; the key
+table is in docs/architecture.md ("Configuration keys"). Fields beyond that table are refinements
+with paper defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
+
+
+@dataclass
+class VisionSettings:
+    kind: str = "clip"                          # clip | blip2 (EVA-CLIP ViT-g of BLIP-2 / MiniGPT-4)
+    pretrained: str | None = None               # local directory for from_pretrained
+    config: dict | None = None                  # kwargs of a random CLIPVisionConfig / Blip2VisionConfig
+    num_frames: int = 5                         # L frames per clip (must match the data's num_frames)
+    st_adapter: bool = True                     # false: image only, the last frame ("w/o ST")
+    st_adapter_blocks: list[int] | None = None  # null: every block
+    st_adapter_dim: int = 384                   # bottleneck width r (official ST-Adapter: 384)
+    st_kernel_t: int = 3                        # temporal kernel of the depth-wise Conv3d
+    pool_tokens: int | None = None              # visual tokens per frame to the LLM (square; null = all)
+
+
+@dataclass
+class SpatialSettings:
+    enabled: bool = True                        # the spatial perception stream ("+SPS"); off builds nothing
+    encoder: str = "hrs_resnet"                 # hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none
+    pretrained: str | None = None
+    config: dict | None = None                  # hrs_resnet: widths, depths; else ResNetConfig / ViTConfig kwargs
+    num_scales: int = 3                         # 1 | 2 | 3 (the finest first: I_1, I_1+I_2, all)
+    dim: int = 256                              # width of the spatial tokens I
+    num_p_adapters: int = 3                     # 0..4 (0 = "w/o P"), placed uniformly over the ViT blocks
+    p_adapter_blocks: list[int] | None = None   # explicit block indices (overrides num_p_adapters)
+    alpha_gate: bool = True                     # false: "w/o alpha", ungated add
+    num_heads: int = 8
+
+
+@dataclass
+class ProjectionSettings:
+    type: str = "linear"                        # linear | qformer
+    num_query_tokens: int = 32
+    config: dict | None = None                  # kwargs of a random Blip2QFormerConfig
+    pretrained: str | None = None               # local Q-Former directory
+    instruction_aware: bool = False             # InstructBLIP: the Q-Former sees the prompt
+
+
+@dataclass
+class LLMSettings:
+    kind: str = "causal_lm"                     # causal_lm | text_decoder (non-LLM decoder from scratch)
+    pretrained: str | None = None
+    config: dict | None = None                  # kwargs of a random AutoConfig (model_type, sizes)
+    tokenizer: str | None = None                # local path; null: pretrained's, else the built-in one
+    training: str = "frozen"                    # frozen | lora (text_decoder always trains fully)
+    lora_r: int = 8
+    lora_alpha: int = 16
+    lora_dropout: float = 0.05
+    lora_target_modules: list[str] = field(default_factory=lambda: ["q_proj", "v_proj"])
+    dtype: str | None = None                    # e.g. bfloat16 for a 7B LLM on GPU
+
+
+@dataclass
+class DetectorSettings:
+    type: str = "query_aware"                   # query_aware | detr | mlp | llm_numeric | llm_vocab
+    source: str = "auto"                        # auto | hrs | visual_tokens
+    token: str = "answer_end"                   # answer_end (the eos of the answer) | prompt_end
+    dim: int = 256
+    num_heads: int = 8
+    box_loss: str = "per_scale"                 # per_scale | weighted
+    num_bins: int = 1000                        # llm_vocab: <bin_0> ... <bin_{K-1}>
+
+
+@dataclass
+class LossSettings:
+    lambda_det: float = 2.0
+    mode: str = "joint"                         # joint | independent
+
+
+@dataclass
+class OptimSettings:
+    lr_mllm: float = 1e-4                       # ST-Adapters, projection, LoRA / new tokens / decoder
+    lr_spatial: float = 4e-4                    # HRS encoder, P-Adapters, detector head
+    weight_decay: float = 0.05
+    betas: tuple[float, float] = (0.9, 0.999)
+    scheduler: str = "cosine"                   # cosine | constant
+    warmup_steps: int = 0
+    min_lr_ratio: float = 0.0
+    max_steps: int | None = None                # null: trainer.estimated_stepping_batches
+
+
+@dataclass
+class GenerationSettings:
+    max_new_tokens: int = 64
+    num_beams: int = 1                          # greedy by default
+    do_sample: bool = False
+    repetition_penalty: float = 1.0
+
+
+@dataclass
+class PromptSettings:
+    text: str = DEFAULT_PROMPT
+    template: str = DEFAULT_TEMPLATE
+    max_answer_tokens: int | None = None
