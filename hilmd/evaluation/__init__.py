@@ -185,7 +185,7 @@ def compute_metrics(annotations, predictions, metrics: Sequence[str] | None = No
         from .judge import JudgeConfig, judge_scores
 
         cfg = judge if judge is not None else JudgeConfig.from_env()
-        out.update(judge_scores(hyps, [r[0] for r in refs], cfg, skip=[p is None for p in preds]))
+        out.update(judge_scores(hyps, [r[0] for r in refs], cfg, missing=[p is None for p in preds]))
     if "semantic_sim" in groups:
         from .semantic import semantic_similarity
 
