@@ -1,0 +1,271 @@
+"""The table beside the paper's: ``table.md``, ``table.csv``, ``table.png`` and ``ordering.json``.
+
+One line per paper row (in the paper's order; grid points that are no paper row follow), our metric
+(mean ± std over seeds) beside the paper's for every column of the paper's table, the scale and the
+size-bin setting. Under it, per metric, Kendall's tau-b between the paper's and our values over the
+rows that have both: does our run order the rows as the paper does?
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from hilmd.sweeps.spec import Sweep
+from hilmd.sweeps.stats import kendall_tau_b, mean_std
+
+DERIVED = {"avg": ("bleu4", "miou")}  # the paper's AVG column: the mean of B4 and mIoU
+
+
+def our_value(metrics: dict[str, Any], key: str) -> float | None:
+    """A column's value from one cell's metrics JSON (``avg`` derived as the paper defines it)."""
+    if key in metrics and isinstance(metrics[key], (int, float)) and not isinstance(metrics[key], bool):
+        v = float(metrics[key])
+        return None if math.isnan(v) else v
+    if key in DERIVED:
+        parts = [our_value(metrics, k) for k in DERIVED[key]]
+        if all(p is not None for p in parts):
+            return sum(parts) / len(parts)
+    return None
+
+
+def _num(v: Any) -> float | None:
+    if isinstance(v, bool) or v is None:
+        return None
+    if isinstance(v, (int, float)):
+        return float(v)
+    return None
+
+
+def _fmt(v: float | None, decimals: int) -> str:
+    return "–" if v is None else f"{v:.{decimals}f}"
+
+
+def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None) -> dict:
+    """The table as data: rows with paper and our values per column, and the ordering check."""
+    failures = failures or {}
+    columns = sweep.columns
+    labels = [r.label for r in sweep.rows]
+    extra = [lbl for lbl in results if lbl not in labels]
+    size_bins = None
+    for runs in results.values():
+        for m in runs:
+            if m.get("size_bins") is not None:
+                size_bins = m["size_bins"]
+                break
+        if size_bins is not None:
+            break
+    rows = []
+    row_objs = {r.label: r for r in sweep.rows}
+    for label in labels + extra:
+        r = row_objs.get(label)
+        runs = results.get(label, [])
+        entry: dict[str, Any] = {
+            "label": label,
+            "group": r.group if r else None,
+            "note": r.note if r else None,
+            "x": r.x if r else None,
+            "series": r.series if r else None,
+            "seeds": len(runs),
+            "values": {},
+        }
+        if r is not None and not r.run:
+            entry["status"] = "not run (system not built here)"
+        elif runs:
+            entry["status"] = f"ran ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
+        elif label in failures:
+            entry["status"] = "failed"
+        else:
+            entry["status"] = "not run yet"
+        if r is None:
+            entry["status"] += "; not a row of the paper"
+        for col in columns:
+            key = col["key"]
+            paper = r.paper.get(key) if r else None
+            ours = [our_value(m, col.get("ours", key)) for m in runs] if col.get("ours", key) else []
+            mean, std = mean_std([v for v in ours if v is not None])
+            entry["values"][key] = {"paper": paper, "ours": mean, "std": std}
+        rows.append(entry)
+
+    ordering = []
+    for col in columns:
+        key = col["key"]
+        pairs = [
+            (_num(e["values"][key]["paper"]), e["values"][key]["ours"])
+            for e in rows
+            if _num(e["values"][key]["paper"]) is not None and e["values"][key]["ours"] is not None
+        ]
+        tau = kendall_tau_b([p for p, _ in pairs], [o for _, o in pairs]) if len(pairs) >= 2 else None
+        if tau is None:
+            verdict = "not enough rows" if len(pairs) < 2 else "undefined (a side is constant)"
+        elif tau == 1:
+            verdict = "same order"
+        elif tau > 0:
+            verdict = "mostly agrees"
+        elif tau == 0:
+            verdict = "no agreement"
+        else:
+            verdict = "disagrees"
+        ordering.append({"key": key, "header": col.get("header", key), "n": len(pairs), "tau_b": tau, "verdict": verdict})
+    return {
+        "sweep": sweep.name,
+        "table": sweep.paper.get("table"),
+        "caption": sweep.paper.get("caption"),
+        "scale": scale,
+        "size_bins": size_bins,
+        "columns": columns,
+        "rows": rows,
+        "ordering": ordering,
+        "notes": list(sweep.paper.get("notes") or []),
+        "failures": failures,
+    }
+
+
+def render(sweep: Sweep, results: dict[str, list[dict]], scale: str, out_dir: Path, failures: dict[str, str] | None = None, source: str = "local") -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = build_table(sweep, results, scale, failures)
+    table["source"] = source
+    (out_dir / "table.md").write_text(to_markdown(table))
+    write_csv(table, out_dir / "table.csv")
+    (out_dir / "ordering.json").write_text(json.dumps(table["ordering"], indent=2) + "\n")
+    try:
+        plot(table, out_dir / "table.png", sweep.paper.get("plot"))
+    except Exception as err:  # a chart must not lose the table
+        (out_dir / "table.png.error.txt").write_text(repr(err) + "\n")
+    return table
+
+
+def _size_bins_text(size_bins: Any) -> str:
+    if size_bins is None:
+        return "not reported by the metrics"
+    if isinstance(size_bins, (dict, list)):
+        return json.dumps(size_bins, sort_keys=True)
+    return str(size_bins)
+
+
+def to_markdown(table: dict) -> str:
+    cols = table["columns"]
+    has_group = any(r["group"] for r in table["rows"])
+    lines = [f"# {table['sweep']} — {table.get('table') or ''}".rstrip(" —"), ""]
+    if table.get("caption"):
+        lines += [f"Paper: {table['caption']}", ""]
+    lines += [
+        f"Scale: **{table['scale']}** · size bins: {_size_bins_text(table['size_bins'])} · source: {table.get('source', 'local')}",
+        "",
+    ]
+    head = (["Group"] if has_group else []) + ["Row"]
+    for c in cols:
+        h = c.get("header", c["key"])
+        head += [f"{h} paper", f"{h} ours"]
+    head += ["seeds", "status"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "|".join("---" for _ in head) + "|")
+    for r in table["rows"]:
+        cells = ([r["group"] or ""] if has_group else []) + [r["label"]]
+        for c in cols:
+            v = r["values"][c["key"]]
+            d = int(c.get("decimals", 1))
+            paper = v["paper"]
+            cells.append(_fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper)))
+            ours = _fmt(v["ours"], d)
+            if v["std"] is not None:
+                ours += f" ± {v['std']:.{d}f}"
+            cells.append(ours)
+        cells += [str(r["seeds"]), r["status"]]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):", ""]
+    lines.append("| metric | rows | tau_b | verdict |")
+    lines.append("|---|---|---|---|")
+    for o in table["ordering"]:
+        tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
+        lines.append(f"| {o['header']} | {o['n']} | {tau} | {o['verdict']} |")
+    if table["notes"]:
+        lines += ["", "Notes:", ""] + [f"- {n}" for n in table["notes"]]
+    if table.get("failures"):
+        lines += ["", "Failed cells (see their cell.json):", ""]
+        for label, err in table["failures"].items():
+            last = err.splitlines()[-1] if err else ""
+            lines.append(f"- {label}: {last}")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(table: dict, path: Path) -> None:
+    cols = table["columns"]
+    header = ["group", "row", "status", "seeds", "scale", "size_bins"]
+    for c in cols:
+        header += [f"{c['key']}_paper", f"{c['key']}_ours", f"{c['key']}_ours_std"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in table["rows"]:
+            line = [r["group"] or "", r["label"], r["status"], r["seeds"], table["scale"], _size_bins_text(table["size_bins"])]
+            for c in cols:
+                v = r["values"][c["key"]]
+                line += [
+                    "" if v["paper"] is None else v["paper"],
+                    "" if v["ours"] is None else round(v["ours"], 4),
+                    "" if v["std"] is None else round(v["std"], 4),
+                ]
+            w.writerow(line)
+
+
+def plot(table: dict, path: Path, spec: dict | None = None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = [c for c in table["columns"] if any(_num(r["values"][c["key"]]["paper"]) is not None or r["values"][c["key"]]["ours"] is not None for r in table["rows"])]
+    cols = cols[:8] or table["columns"][:1]
+    n = max(1, len(cols))
+    ncols = min(n, 4)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False)
+    rows = table["rows"]
+    labels = [r["label"] for r in rows]
+    for ax, c in zip(axes.flat, cols):
+        key = c["key"]
+        paper = [_num(r["values"][key]["paper"]) for r in rows]
+        ours = [r["values"][key]["ours"] for r in rows]
+        std = [r["values"][key]["std"] or 0.0 for r in rows]
+        if spec and spec.get("kind") == "line":
+            _line(ax, table, key, spec)
+        else:
+            xs = range(len(rows))
+            ax.bar([x - 0.2 for x in xs], [p if p is not None else 0 for p in paper], 0.4, label="paper", color="#9aa5b1")
+            ax.bar([x + 0.2 for x in xs], [o if o is not None else 0 for o in ours], 0.4, yerr=std, label=f"ours ({table['scale']})", color="#2f6db5")
+            ax.set_xticks(list(xs))
+            ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
+        ax.set_title(c.get("header", key), fontsize=9)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(cols):]:
+        ax.axis("off")
+    fig.suptitle(f"{table['sweep']} ({table.get('table') or ''}) at scale {table['scale']}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _line(ax, table: dict, key: str, spec: dict) -> None:
+    """A figure's panel: value against ``x`` for each ``series`` (paper dashed, ours solid)."""
+    series: dict[str, list] = {}
+    for r in table["rows"]:
+        if r.get("x") is None:
+            continue
+        series.setdefault(r.get("series") or "", []).append((r["x"], _num(r["values"][key]["paper"]), r["values"][key]["ours"]))
+    xs_all = set()
+    for name, pts in series.items():
+        pts.sort(key=lambda t: t[0])
+        xs_all.update(p[0] for p in pts)
+        paper = [(x, p) for x, p, _ in pts if p is not None]
+        ours = [(x, o) for x, _, o in pts if o is not None]
+        if paper:
+            ax.plot([x for x, _ in paper], [p for _, p in paper], "--o", label=f"{name} paper")
+        if ours:
+            ax.plot([x for x, _ in ours], [o for _, o in ours], "-s", label=f"{name} ours ({table['scale']})")
+    ax.set_xticks(sorted(xs_all))
+    ax.set_xlabel(spec.get("xlabel", "x"))

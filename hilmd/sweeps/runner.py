@@ -1,0 +1,388 @@
+"""The local sweep runner: every cell of a grid as one ``hilmd.cli fit --test_after_fit=true`` process.
+
+Layout under ``<out>/<sweep>/``::
+
+    <row-slug>-seed<k>-<key>/      one cell = the CLI's run directory (--run_dir)
+        cell.json                  status (running | done | failed), overrides, seed, scale, command,
+                                   git commit, package versions, wall time, peak RSS, metrics, error
+        config.yaml                the resolved config (written by the CLI)
+        test_metrics.json          the metrics (written by the CLI's test after fit)
+        stdout.log, stderr.log
+    sweep.json                     the last run's cells and their status
+    table.md, table.csv, table.png, ordering.json
+
+A cell's key hashes its resolved overrides (row files inlined, scale values applied, config-file
+contents), base configs, flags, scale and seed. A cell is finished when its ``cell.json`` says
+``done``; a rerun skips finished cells and reruns the others (a killed sweep leaves ``running``).
+``cell.json`` is written atomically (temporary file + rename).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shlex
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hilmd.sweeps.spec import SCALE_CONFIG, Cell, Sweep
+
+CLI_ENV = "HILMD_SWEEP_CLI"  # a command prefix replacing `python -m hilmd.cli` (tests use a fake CLI)
+STDERR_TAIL = 4000
+DONE, FAILED, RUNNING = "done", "failed", "running"
+
+
+def default_cli() -> list[str]:
+    env = os.environ.get(CLI_ENV)
+    if env:
+        return shlex.split(env)
+    return [sys.executable, "-m", "hilmd.cli"]
+
+
+# ----------------------------------------------------------------------------------------------
+# stage-0 hook
+# ----------------------------------------------------------------------------------------------
+def ensure_artifacts_hook(scale: str, log=print) -> bool:
+    """HOOK (stage 0): build the scale's pretrained substitutes before any cell runs.
+
+    Calls ``hilmd.artifacts.ensure_artifacts(scale)`` when that module exists; skips otherwise.
+    Errors raised inside it are not swallowed: a broken stage 0 stops the sweep before it starts.
+    """
+    if importlib.util.find_spec("hilmd.artifacts") is None:
+        log(f"[sweep] stage 0: hilmd.artifacts not present, skipped (scale {scale})")
+        return False
+    from hilmd.artifacts import ensure_artifacts  # noqa: PLC0415
+
+    ensure_artifacts(scale)
+    return True
+
+
+# ----------------------------------------------------------------------------------------------
+# records
+# ----------------------------------------------------------------------------------------------
+def write_json_atomic(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def read_cell(cell_dir: Path) -> dict | None:
+    try:
+        return json.loads((cell_dir / "cell.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def is_done(cell_dir: Path) -> bool:
+    rec = read_cell(cell_dir)
+    return bool(rec and rec.get("status") == DONE and (cell_dir / "test_metrics.json").is_file())
+
+
+def environment_record(root: Path) -> dict:
+    try:
+        from hilmd.runinfo import git_info, package_versions
+
+        return {"git": git_info(root), "packages": package_versions()}
+    except Exception as err:  # the record must never stop a sweep
+        return {"git": None, "packages": None, "error": repr(err)}
+
+
+def _tail(path: Path, limit: int = STDERR_TAIL) -> str:
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return ""
+    return data[-limit:].decode("utf-8", "replace")
+
+
+# ----------------------------------------------------------------------------------------------
+# running one cell
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class CellResult:
+    cell: Cell
+    dir: Path
+    status: str
+    wall_time_s: float = 0.0
+    skipped: bool = False
+    error: str | None = None
+
+
+class _Child:
+    """The running cell's process, so that SIGTERM on the runner ends it too."""
+
+    proc = None
+
+
+def _peak_tree_rss(pid: int) -> int:
+    try:
+        import psutil
+    except ImportError:
+        return 0
+    try:
+        p = psutil.Process(pid)
+        procs = [p, *p.children(recursive=True)]
+    except psutil.Error:
+        return 0
+    total = 0
+    for q in procs:
+        try:
+            total += q.memory_info().rss
+        except psutil.Error:
+            pass
+    return total
+
+
+def run_cell(
+    cell: Cell,
+    cell_dir: Path,
+    sweep: Sweep,
+    cli: list[str],
+    env: dict[str, str],
+    env_record: dict,
+    timeout: float | None = None,
+) -> CellResult:
+    import subprocess
+
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    for stale in ("test_metrics.json", "val_metrics.json"):
+        (cell_dir / stale).unlink(missing_ok=True)
+    args = cell.cli_args(SCALE_CONFIG.format(scale=cell.scale))
+    args += [
+        f"--run_dir={cell_dir}",
+        f"--seed_everything={cell.seed}",
+        f"--wandb.group={sweep.name}",
+        f"--wandb.name={cell.dirname}",
+        f"--wandb.tags={json.dumps([f'sweep:{sweep.name}', f'scale:{cell.scale}', f'row:{cell.label}'])}",
+    ]
+    command = [*cli, *args]
+    record = {
+        "status": RUNNING,
+        "sweep": sweep.name,
+        "label": cell.label,
+        "key": cell.key,
+        "scale": cell.scale,
+        "seed": cell.seed,
+        "params": cell.params,
+        "config_files": cell.config_files,
+        "overrides": cell.overrides,
+        "command": command,
+        "command_line": shlex.join(command),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **env_record,
+    }
+    write_json_atomic(cell_dir / "cell.json", record)
+
+    start = time.monotonic()
+    peak_tree = 0
+    rusage_maxrss_kib = 0
+    timed_out = False
+    with open(cell_dir / "stdout.log", "wb") as out, open(cell_dir / "stderr.log", "wb") as err:
+        proc = subprocess.Popen(command, cwd=sweep.root, env=env, stdout=out, stderr=err)
+        _Child.proc = proc
+        status = None
+        try:
+            while status is None:
+                pid, st, usage = os.wait4(proc.pid, os.WNOHANG)
+                if pid:
+                    status = st
+                    rusage_maxrss_kib = usage.ru_maxrss
+                    break
+                peak_tree = max(peak_tree, _peak_tree_rss(proc.pid))
+                if timeout and time.monotonic() - start > timeout:
+                    timed_out = True
+                    proc.kill()
+                    _, status, usage = os.wait4(proc.pid, 0)
+                    rusage_maxrss_kib = usage.ru_maxrss
+                    break
+                time.sleep(0.2)
+        finally:
+            _Child.proc = None
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.monotonic() - start
+    rc = proc.returncode
+
+    metrics = None
+    error = None
+    metrics_path = cell_dir / "test_metrics.json"
+    if rc == 0 and not timed_out:
+        try:
+            metrics = json.loads(metrics_path.read_text())
+        except FileNotFoundError:
+            error = "the CLI exited 0 but wrote no test_metrics.json (was --test_after_fit honoured?)"
+        except ValueError as exc:
+            error = f"test_metrics.json is not JSON: {exc}"
+    elif timed_out:
+        error = f"timed out after {timeout:.0f}s\n" + _tail(cell_dir / "stderr.log")
+    else:
+        error = f"exit status {rc}\n" + _tail(cell_dir / "stderr.log")
+
+    record.update(
+        status=DONE if error is None else FAILED,
+        returncode=rc,
+        wall_time_s=round(wall, 3),
+        # ru_maxrss (KiB on Linux) is the CLI process itself; the polled tree adds data workers.
+        peak_rss_mib=round(max(rusage_maxrss_kib * 1024, peak_tree) / 2**20, 1),
+        peak_rss_source="max(wait4 ru_maxrss, polled process-tree RSS)",
+        finished=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        metrics=metrics,
+        error=error,
+        resolved_config="config.yaml" if (cell_dir / "config.yaml").is_file() else None,
+    )
+    write_json_atomic(cell_dir / "cell.json", record)
+    return CellResult(cell, cell_dir, record["status"], wall, error=error)
+
+
+# ----------------------------------------------------------------------------------------------
+# running a sweep
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class SweepRun:
+    sweep: Sweep
+    out: Path
+    results: list[CellResult] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[CellResult]:
+        return [r for r in self.results if r.status == FAILED]
+
+
+def _fmt_duration(s: float) -> str:
+    s = int(round(s))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}h{m:02d}m{sec:02d}s" if h else (f"{m}m{sec:02d}s" if m else f"{sec}s")
+
+
+def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    env = dict(os.environ if base is None else base)
+    env.setdefault("WANDB_MODE", "offline")
+    env.setdefault("HF_HUB_OFFLINE", "1")
+    env.setdefault("TRANSFORMERS_OFFLINE", "1")
+    env.setdefault("PYTHONHASHSEED", "0")
+    return env
+
+
+def run_sweep(
+    sweep: Sweep,
+    scale: str,
+    seeds: list[int],
+    out: Path,
+    only: list[str] | None = None,
+    dry_run: bool = False,
+    cli: list[str] | None = None,
+    artifacts: bool = True,
+    timeout: float | None = None,
+    log=print,
+) -> SweepRun:
+    cells = sweep.cells(scale, seeds, only)
+    sweep_out = Path(out).resolve() / sweep.name
+    run = SweepRun(sweep, sweep_out)
+    cli = cli or default_cli()
+    if dry_run:
+        for i, cell in enumerate(cells, 1):
+            state = "done" if is_done(sweep_out / cell.dirname) else "todo"
+            log(f"[{i}/{len(cells)}] {cell.label} seed {cell.seed} ({state}): "
+                f"{shlex.join([*cli, *cell.cli_args(SCALE_CONFIG.format(scale=scale))])}")
+        return run
+    if not cells:
+        log(f"[sweep] {sweep.name}: no cell to run (check --only)")
+        return run
+    if artifacts:
+        ensure_artifacts_hook(scale, log)
+    env = child_env()
+    env_record = environment_record(sweep.root)
+
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def _on_term(signum, frame):  # end the running cell with the runner; it stays `running`
+        if _Child.proc is not None:
+            _Child.proc.kill()
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _on_term)
+    durations: list[float] = []
+    try:
+        todo = [c for c in cells if not is_done(sweep_out / c.dirname)]
+        log(f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done")
+        n_run = 0
+        for i, cell in enumerate(cells, 1):
+            cell_dir = sweep_out / cell.dirname
+            head = f"[{i}/{len(cells)}] {sweep.name} | {cell.label} | seed {cell.seed}"
+            if is_done(cell_dir):
+                run.results.append(CellResult(cell, cell_dir, DONE, skipped=True))
+                log(f"{head} | done before, skipped")
+                continue
+            log(f"{head} | running in {cell_dir}")
+            res = run_cell(cell, cell_dir, sweep, cli, env, env_record, timeout)
+            run.results.append(res)
+            n_run += 1
+            durations.append(res.wall_time_s)
+            left = len(todo) - n_run
+            eta = (sum(durations) / len(durations)) * left
+            what = "done" if res.status == DONE else "FAILED"
+            log(f"{head} | {what} in {_fmt_duration(res.wall_time_s)} | {left} left, ETA {_fmt_duration(eta)}")
+            if res.error:
+                last = res.error.strip().splitlines()[-1] if res.error.strip() else ""
+                log(f"    error: {last}")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    write_json_atomic(
+        sweep_out / "sweep.json",
+        {
+            "sweep": sweep.name,
+            "scale": scale,
+            "seeds": seeds,
+            "cells": [
+                {"label": r.cell.label, "seed": r.cell.seed, "dir": r.dir.name, "status": r.status, "skipped": r.skipped}
+                for r in run.results
+            ],
+        },
+    )
+    return run
+
+
+# ----------------------------------------------------------------------------------------------
+# collecting results
+# ----------------------------------------------------------------------------------------------
+def collect_local(sweep: Sweep, out: Path, scale: str) -> dict[str, list[dict]]:
+    """Metrics of the finished cells of this sweep's current grid at ``scale``, by row label.
+
+    Cells whose key is not the key the current files give (an edited row file, another scale) are
+    ignored, so a table never mixes stale results in.
+    """
+    sweep_out = Path(out) / sweep.name
+    found: dict[str, list[dict]] = {}
+    if not sweep_out.is_dir():
+        return found
+    records = []
+    for path in sorted(sweep_out.glob("*/cell.json")):
+        rec = read_cell(path.parent)
+        if rec and rec.get("status") == DONE and rec.get("scale") == scale:
+            records.append(rec)
+    seeds = sorted({int(r.get("seed", 0)) for r in records})
+    if not seeds:
+        return found
+    current = {c.key: c for c in sweep.cells(scale, seeds)}
+    for rec in records:
+        cell = current.get(rec.get("key"))
+        if cell is None or rec.get("metrics") is None:
+            continue
+        found.setdefault(cell.label, []).append({**rec["metrics"], "_seed": rec["seed"], "_peak_rss_mib": rec.get("peak_rss_mib"), "_wall_time_s": rec.get("wall_time_s")})
+    return found
+
+
+def failures_local(sweep: Sweep, out: Path, scale: str) -> dict[str, str]:
+    sweep_out = Path(out) / sweep.name
+    failed = {}
+    for path in sorted(sweep_out.glob("*/cell.json")) if sweep_out.is_dir() else []:
+        rec = read_cell(path.parent)
+        if rec and rec.get("status") == FAILED and rec.get("scale") == scale:
+            failed[rec.get("label", path.parent.name)] = (rec.get("error") or "").strip()
+    return failed

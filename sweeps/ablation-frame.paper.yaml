@@ -1,0 +1,21 @@
+# The paper's tab:frame, as printed.
+table: tab:frame
+caption: "Ablation study of the frame selected from the video. The model performs best when selecting the last frame."
+columns:
+  - {key: bleu4, header: B4, decimals: 1}
+  - {key: miou, header: mIoU, decimals: 1}
+  - {key: avg, header: AVG, decimals: 1}
+rows:
+  - label: first
+    cell: {data.init_args.hr_frame: first}
+    paper: {bleu4: 52.5, miou: 50.8, avg: 54.0}
+  - label: middle
+    cell: {data.init_args.hr_frame: middle}
+    paper: {bleu4: 55.6, miou: 57.1, avg: 56.4}
+  - label: last
+    cell: {data.init_args.hr_frame: last}
+    paper: {bleu4: 56.3, miou: 60.5, avg: 58.4}
+    note: default (grey row)
+notes:
+  - "Paper typo: `first` prints AVG 54.0, but (52.5 + 50.8) / 2 = 51.65 (54.0 is tab:numberofim's row 1 AVG). Transcribed as printed."
+  - "The text says last beats first / middle by 4.4% and 2.0% (AVG: 58.4 - 54.0 = 4.4, 58.4 - 56.4 = 2.0), i.e. it uses the printed 54.0."

@@ -1,0 +1,3 @@
+# (b) w/o HRES: no high-resolution spatial encoder (the detector falls back to the visual tokens Z_v).
+model.init_args.vision.st_adapter: false
+model.init_args.spatial.encoder: none

@@ -1,0 +1,170 @@
+"""The local sweep runner against a fake CLI: resume after a kill, failures recorded, seeds, records.
+
+The fake CLI stands in for ``python -m hilmd.cli``: it writes ``config.yaml`` and
+``test_metrics.json`` into ``--run_dir`` (metrics derived from the overrides), logs each call, and
+can be told to fail or to kill the runner that started it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from hilmd.sweeps.runner import collect_local, run_sweep
+from hilmd.sweeps.spec import load_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP = ROOT / "sweeps" / "ablation-adapters.yaml"
+
+FAKE_CLI = textwrap.dedent(
+    r'''
+    import json, os, signal, sys, time
+    from pathlib import Path
+    args = sys.argv[1:]
+    opts = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
+    run_dir = Path(opts["run_dir"])
+    with open(os.environ["FAKE_CLI_LOG"], "a") as f:
+        f.write(run_dir.name + "\n")
+    joined = " ".join(args)
+    kill = os.environ.get("FAKE_KILL_PARENT_ON")
+    if kill and kill in joined:
+        os.kill(os.getppid(), signal.SIGKILL)
+        time.sleep(0.5)
+        sys.exit(1)
+    fail = os.environ.get("FAKE_FAIL_ON")
+    if fail and fail in joined:
+        sys.stderr.write("Traceback (most recent call last):\nRuntimeError: boom in the fake model\n")
+        sys.exit(3)
+    assert args[0] == "fit" and opts.get("test_after_fit") == "true", args
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text("\n".join(args) + "\n")
+    n = int(opts.get("model.init_args.spatial.num_p_adapters", 0))
+    seed = int(opts.get("seed_everything", 0))
+    metrics = {"bleu4": 50.0 + n + 0.5 * seed, "miou": 40.0 + 4 * n - seed, "n": 10,
+               "size_bins": {"small": "<32^2", "large": ">96^2"}}
+    (run_dir / "test_metrics.json").write_text(json.dumps(metrics))
+    '''
+)
+
+
+@pytest.fixture
+def fake(tmp_path):
+    script = tmp_path / "fake_cli.py"
+    script.write_text(FAKE_CLI)
+    log = tmp_path / "calls.log"
+    log.touch()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FAKE_")}
+    env.update(FAKE_CLI_LOG=str(log), WANDB_MODE="disabled", HILMD_HOME=str(tmp_path))
+    return {"cli": [sys.executable, str(script)], "log": log, "env": env, "out": tmp_path / "results"}
+
+
+def _calls(log: Path) -> list[str]:
+    return [line for line in log.read_text().splitlines() if line]
+
+
+def _runner(fake, *extra, env=None):
+    cmd = [sys.executable, "-m", "hilmd.sweep", "run", str(SWEEP), "--scale", "smoke", "--out", str(fake["out"]),
+           "--no-artifacts", "--cli", " ".join(fake["cli"]), *extra]
+    return subprocess.run(cmd, cwd=ROOT, env={**fake["env"], **(env or {})}, capture_output=True, text=True, timeout=60)
+
+
+def _records(out: Path) -> dict[str, dict]:
+    recs = {}
+    for p in out.glob("ablation-adapters/*/cell.json"):
+        rec = json.loads(p.read_text())
+        recs[rec["label"]] = {**rec, "_dir": p.parent.name}
+    return recs
+
+
+def test_killed_sweep_resumes_without_rerunning_finished_cells(fake):
+    first = _runner(fake, env={"FAKE_KILL_PARENT_ON": "num_p_adapters=2"})
+    assert first.returncode == -9, first.stderr  # the runner itself was killed during cell "2"
+    recs = _records(fake["out"])
+    assert recs["1"]["status"] == "done"
+    assert recs["2"]["status"] == "running"  # left unfinished by the kill
+    assert "3" not in recs
+    calls_before = _calls(fake["log"])
+    assert len(calls_before) == 2
+
+    second = _runner(fake)
+    assert second.returncode == 0, second.stdout + second.stderr
+    calls = _calls(fake["log"])[len(calls_before):]
+    dirs = {lbl: rec for lbl, rec in _records(fake["out"]).items()}
+    assert all(rec["status"] == "done" for rec in dirs.values()) and len(dirs) == 4
+    first_dir = recs["1"]["_dir"]
+    assert first_dir not in calls, "the finished cell ran again"
+    assert len(calls) == 3  # cells 2 (rerun), 3, 4
+    assert "done before, skipped" in second.stdout
+    assert "ETA" in second.stdout
+    table = (fake["out"] / "ablation-adapters" / "table.md").read_text()
+    assert "| 3 | 56.3 | 53.0 | 60.5 | 52.0 |" in table  # B4 paper/ours, mIoU paper/ours for row 3
+
+
+def test_failing_cell_is_recorded_and_the_others_run(fake):
+    res = _runner(fake, env={"FAKE_FAIL_ON": "num_p_adapters=3"})
+    assert res.returncode == 1, res.stdout + res.stderr
+    recs = _records(fake["out"])
+    assert [recs[k]["status"] for k in "1234"] == ["done", "done", "failed", "done"]
+    assert "boom in the fake model" in recs["3"]["error"]
+    assert recs["3"]["returncode"] == 3
+    assert "FAILED" in res.stdout
+    table = (fake["out"] / "ablation-adapters" / "table.md").read_text()
+    assert "failed" in table and "boom" in table
+    # rerun without the fault: only the failed cell runs
+    n = len(_calls(fake["log"]))
+    assert _runner(fake).returncode == 0
+    assert len(_calls(fake["log"])) == n + 1
+
+
+def test_cell_record_and_seeds(fake, tmp_path):
+    sweep = load_sweep(SWEEP)
+    logs: list[str] = []
+    env_backup = dict(os.environ)
+    os.environ.update(fake["env"])
+    try:
+        run = run_sweep(sweep, "smoke", [0, 1], fake["out"], only=["2", "3"], cli=fake["cli"], artifacts=False, log=logs.append)
+    finally:
+        os.environ.clear()
+        os.environ.update(env_backup)
+    assert len(run.results) == 4 and not run.failed
+    rec = json.loads((run.results[0].dir / "cell.json").read_text())
+    for key in ("overrides", "seed", "scale", "git", "packages", "wall_time_s", "peak_rss_mib", "metrics", "command"):
+        assert key in rec, key
+    assert rec["overrides"]["model.init_args.spatial.num_p_adapters"] == 2
+    assert rec["git"]["commit"] and rec["packages"]["wandb"]
+    assert rec["peak_rss_mib"] > 1  # a python process is several MiB
+    assert rec["resolved_config"] == "config.yaml"
+    assert "--config configs/scale/smoke.yaml" in rec["command_line"]
+    assert "--seed_everything=1" in json.loads((run.results[1].dir / "cell.json").read_text())["command_line"]
+    results = collect_local(sweep, fake["out"], "smoke")
+    assert sorted(results) == ["2", "3"] and len(results["2"]) == 2
+    from hilmd.sweeps.render import render
+
+    table = render(sweep, results, "smoke", fake["out"] / "ablation-adapters")
+    row3 = next(r for r in table["rows"] if r["label"] == "3")
+    assert row3["values"]["bleu4"]["ours"] == pytest.approx(53.25)  # seeds 0, 1: 53.0, 53.5
+    assert row3["values"]["bleu4"]["std"] == pytest.approx(0.353553, rel=1e-4)
+    assert "53.2 ± 0.4" in (fake["out"] / "ablation-adapters" / "table.md").read_text()
+    assert collect_local(sweep, fake["out"], "tiny") == {}  # another scale's cells are other cells
+
+
+def test_keys_change_with_scale_seed_and_overrides():
+    sweep = load_sweep(SWEEP)
+    a = sweep.cells("tiny", [0])
+    assert len({c.key for c in a}) == 4
+    assert {c.key for c in a}.isdisjoint({c.key for c in sweep.cells("smoke", [0])})
+    assert {c.key for c in a}.isdisjoint({c.key for c in sweep.cells("tiny", [1])})
+    assert [c.key for c in a] == [c.key for c in load_sweep(SWEEP).cells("tiny", [0])]  # stable
+
+
+def test_dry_run_prints_commands_and_runs_nothing(fake):
+    res = _runner(fake, "--dry-run", "--only", "4")
+    assert res.returncode == 0, res.stderr
+    assert "num_p_adapters=4" in res.stdout and "num_p_adapters=3" not in res.stdout
+    assert _calls(fake["log"]) == []
