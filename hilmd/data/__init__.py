@@ -1,0 +1,25 @@
+"""Data: DRAMA raw -> DRAMA-ROLISP, the synthetic DRAMA-format benchmark, frame loading, DataModules.
+
+* ``hilmd.data.drama``: ``python -m hilmd.data.drama build-rolisp --drama-root RAW --out DIR``
+* ``hilmd.data.rolisp``: ROLISP loading / validation, ``python -m hilmd.data.rolisp stats FILE``
+* ``hilmd.data.synthetic``: ``python -m hilmd.data.synthetic --out RAW --clips N --seed S``
+* ``hilmd.data.frames``: OpenCV clip / HR-frame loading
+* DataModules (``data.class_path``): :class:`DramaRolispDataModule`, :class:`ShikraRDDataModule`,
+  :class:`TrajectoryQADataModule`
+"""
+
+from hilmd.data.datamodule import DramaRolispDataModule
+
+__all__ = ["DramaRolispDataModule", "ShikraRDDataModule", "TrajectoryQADataModule"]
+
+
+def __getattr__(name):  # the other two are added by their own modules
+    if name == "ShikraRDDataModule":
+        from hilmd.data.shikra import ShikraRDDataModule
+
+        return ShikraRDDataModule
+    if name == "TrajectoryQADataModule":
+        from hilmd.data.trajectory import TrajectoryQADataModule
+
+        return TrajectoryQADataModule
+    raise AttributeError(name)

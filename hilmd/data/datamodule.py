@@ -1,0 +1,325 @@
+"""DataModules yielding the batch of ``docs/architecture.md`` (checked by ``hilmd.batch.check_batch``).
+
+``DramaRolispDataModule``: DRAMA-ROLISP json + the raw DRAMA root -> video (L frames, the last
+included), HR frame(s), prompt + caption tokens with the answer mask, the risk box, the annotation
+id. With ``synthetic`` set and no ``integrated_output_v2.json`` in ``drama_root``, the synthetic
+benchmark is generated there first; the ROLISP split is built into ``rolisp_dir`` (default
+``<drama_root>/rolisp``) when missing. Both steps are idempotent and safe when two processes run
+them at once (a file lock, and writes into a temporary folder renamed into place).
+
+Bad samples (missing / unreadable keyframe or video, empty caption, zero-area or out-of-image box,
+malformed JSON, duplicate id): ``on_bad_sample="error"`` raises an error naming the file and the
+annotation; ``"skip"`` leaves them out and reports the counts when ``setup`` ends (files that
+exist but fail to decode are found when loaded: they are skipped in the collate function, counted
+across DataLoader workers and reported at ``teardown``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import warnings
+from pathlib import Path
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from hilmd.batch import check_batch
+from hilmd.data.drama import build_rolisp, image_size
+from hilmd.data.frames import ClipLoader, FrameError, find_video
+from hilmd.data.rolisp import Skipped, load_rolisp
+
+SPLITS = ("train", "val", "test")
+
+
+@contextlib.contextmanager
+def file_lock(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _worker_init(_worker_id: int) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+class Collate:
+    """Stacks samples and tokenizes with the model's TextProcessor. Picklable for workers.
+
+    ``None`` samples (skipped at load time with ``on_bad_sample="skip"``) are dropped here and
+    counted in the shared counter.
+    """
+
+    def __init__(self, text_processor, counter=None):
+        self.tp = text_processor
+        self.counter = counter
+
+    def __call__(self, samples):
+        good = [s for s in samples if s is not None]
+        if len(good) < len(samples) and self.counter is not None:
+            with self.counter.get_lock():
+                self.counter.value += len(samples) - len(good)
+        if not good:
+            raise FrameError(f"every sample of a batch of {len(samples)} was unreadable (see the warnings above)")
+        has_box = torch.tensor([bool(s["has_box"]) for s in good], dtype=torch.bool)
+        boxes = [s["box"].tolist() if s["has_box"] else None for s in good]
+        prompts = [s["prompt"] for s in good]
+        tok = self.tp([s["caption"] for s in good], boxes, prompts)
+        batch = {
+            "video": torch.stack([s["video"] for s in good]),
+            "hr": torch.stack([s["hr"] for s in good]),
+            "box": torch.stack([s["box"] for s in good]).float(),
+            "has_box": has_box,
+            **tok,
+            "id": [s["id"] for s in good],
+            "image_id": [s["image_id"] for s in good],
+            "caption": [s["caption"] for s in good],
+            "prompt": [s["prompt"] if s["prompt"] is not None else self.tp.prompt for s in good],
+        }
+        check_batch(batch)
+        return batch
+
+
+class ClipDataset(Dataset):
+    """Samples = dicts with id, image_id, caption, box (or None), keyframe / video / frames paths."""
+
+    def __init__(self, samples: list[dict], loader: ClipLoader, on_bad_sample: str = "error", prompt=None):
+        self.samples, self.loader, self.on_bad_sample, self.prompt = samples, loader, on_bad_sample, prompt
+
+    def __len__(self):
+        return len(self.samples)
+
+    def __getitem__(self, i):
+        s = self.samples[i]
+        try:
+            video, hr = self.loader.load(s.get("keyframe"), s.get("video"), s["id"], s.get("frames"))
+        except FrameError as e:
+            if self.on_bad_sample == "skip":
+                warnings.warn(f"skipping sample: {e}", stacklevel=1)
+                return None
+            raise
+        box = s.get("box")
+        return {
+            "video": video, "hr": hr,
+            "box": torch.tensor(box if box is not None else [0.0, 0.0, 0.0, 0.0], dtype=torch.float32),
+            "has_box": box is not None,
+            "id": s["id"], "image_id": s["image_id"], "caption": s["caption"],
+            "prompt": s.get("prompt", self.prompt),
+        }
+
+
+class _ClipDataModule(L.LightningDataModule):
+    """What the three DataModules share: frame settings, loaders, text processor, skip reports."""
+
+    has_box = True
+
+    def __init__(self, video_size: int = 224, num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last",
+                 num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
+                 limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
+                 prompt: str | None = None, seed: int = 0, shuffle: bool = True, pin_memory: bool = False):
+        super().__init__()
+        if on_bad_sample not in ("error", "skip"):
+            raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
+        self.loader = ClipLoader(video_size, num_frames, hr_size, hr_frame, num_hr_frames)
+        self.batch_size, self.num_workers = int(batch_size), int(num_workers)
+        self.on_bad_sample = on_bad_sample
+        self.limits = {"train": limit_train, "val": limit_val, "test": limit_test}
+        self.prompt, self.seed, self.shuffle, self.pin_memory = prompt, int(seed), bool(shuffle), bool(pin_memory)
+        self.text_processor = None
+        self.datasets: dict[str, ClipDataset] = {}
+        self.skipped: dict[str, Skipped] = {}
+        self._runtime_skips = mp.get_context().Value("i", 0)
+
+    # -- to implement ---------------------------------------------------------------------------
+    def load_split(self, split: str, skipped: Skipped) -> list[dict]:
+        raise NotImplementedError
+
+    # -- Lightning ------------------------------------------------------------------------------
+    def setup(self, stage: str | None = None) -> None:
+        if self.text_processor is None:
+            lm = getattr(self.trainer, "lightning_module", None) if self.trainer is not None else None
+            self.text_processor = getattr(lm, "text_processor", None)
+        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}.get(
+            stage, SPLITS)
+        for split in splits:
+            if split in self.datasets:
+                continue
+            sk = Skipped()
+            samples = self.load_split(split, sk)
+            lim = self.limits.get(split)
+            if lim is not None:
+                samples = samples[: int(lim)]
+            self.datasets[split] = ClipDataset(samples, self.loader, self.on_bad_sample, self.prompt)
+            self.skipped[split] = sk
+            if sk.total():
+                print(f"[{type(self).__name__}] {sk.report(split)}", file=sys.stderr)
+            if not samples:
+                raise ValueError(f"{type(self).__name__}: split {split!r} has no samples")
+
+    def teardown(self, stage: str | None = None) -> None:
+        n = self._runtime_skips.value
+        if n:
+            print(f"[{type(self).__name__}] skipped {n} samples whose frames could not be decoded "
+                  f"(on_bad_sample=skip; the warnings name them)", file=sys.stderr)
+
+    def skip_counts(self) -> dict:
+        """Setup-time skips per split and reason, plus samples skipped at load time so far."""
+        out = {s: dict(sk.counts) for s, sk in self.skipped.items()}
+        out["load_time"] = int(self._runtime_skips.value)
+        return out
+
+    def _dataloader(self, split: str, train: bool) -> DataLoader:
+        if split not in self.datasets:
+            self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
+        if self.text_processor is None:
+            raise RuntimeError(
+                f"{type(self).__name__} has no text processor: set `datamodule.text_processor = "
+                f"model.text_processor` or attach it to a Trainer whose LightningModule has `text_processor`")
+        g = torch.Generator()
+        g.manual_seed(self.seed)
+        return DataLoader(
+            self.datasets[split], batch_size=self.batch_size, shuffle=train and self.shuffle, generator=g,
+            num_workers=self.num_workers, collate_fn=Collate(self.text_processor, self._runtime_skips),
+            persistent_workers=self.num_workers > 0, pin_memory=self.pin_memory,
+            worker_init_fn=_worker_init if self.num_workers > 0 else None, drop_last=False,
+        )
+
+    def train_dataloader(self):
+        return self._dataloader("train", True)
+
+    def val_dataloader(self):
+        return self._dataloader("val", False)
+
+    def test_dataloader(self):
+        return self._dataloader("test", False)
+
+    def predict_dataloader(self):
+        return self._dataloader("test", False)
+
+
+def _expand(path, key: str) -> Path:
+    """``~`` and ``$VARS`` expanded; an unset variable is an error naming it."""
+    s = os.path.expandvars(os.path.expanduser(str(path)))
+    if "$" in s:
+        raise ValueError(f"{key}={path!r}: environment variable not set ({s!r})")
+    return Path(s)
+
+
+def check_files(samples: list[dict], on_bad_sample: str, skipped: Skipped, where: str) -> list[dict]:
+    """Existence (and PNG header) of each sample's keyframe / video / frames."""
+    out = []
+    for s in samples:
+        err = None
+        for key in ("keyframe", "video"):
+            p = s.get(key)
+            if p is not None and not Path(p).is_file():
+                err = ("missing_" + key, f"{where}: missing {key} {p} (annotation {s['id']!r})")
+                break
+        if err is None and s.get("keyframe") is not None:
+            try:
+                image_size(s["keyframe"])
+            except OSError as e:
+                err = ("unreadable_keyframe", f"{where}: unreadable keyframe {s['keyframe']} (annotation {s['id']!r}): {e}")
+        if err is None and s.get("video") is None and not s.get("frames"):
+            err = ("missing_video", f"{where}: no movie.* next to {s.get('keyframe')} (annotation {s['id']!r})")
+        for p in s.get("frames") or []:
+            if err is None and not Path(p).is_file():
+                err = ("missing_frame", f"{where}: missing frame {p} (annotation {s['id']!r})")
+        if err is not None:
+            if on_bad_sample == "error":
+                raise FrameError(err[1])
+            skipped.add(*err)
+            continue
+        out.append(s)
+    return out
+
+
+class DramaRolispDataModule(_ClipDataModule):
+    """DRAMA-ROLISP (real or synthetic) for risk localization + intention / suggestion prediction.
+
+    Args (the config keys of docs/architecture.md, ``data.init_args.*``):
+        drama_root: raw DRAMA root (``integrated_output_v2.json``, ``combined/``), real or synthetic.
+        rolisp_dir: folder with ``train.json`` / ``val.json`` / ``test.json``; built from
+            ``drama_root`` when missing (default ``<drama_root>/rolisp``).
+        synthetic: generator settings (``hilmd.data.synthetic.GenConfig`` fields: clips, seed, width,
+            height, frames, ...); when set and ``drama_root`` has no annotation file, generated there.
+        video_size, num_frames, hr_size, hr_frame, num_hr_frames: see ``hilmd.data.frames``.
+        on_bad_sample: ``error`` | ``skip``.
+        limit_train / limit_val / limit_test: keep the first N samples of a split.
+        build: options of the builder (``intention_map``, ``suggestion_map``, ``paraphrases``, ``seed``).
+    """
+
+    def __init__(self, drama_root: str, rolisp_dir: str | None = None, synthetic: dict | None = None,
+                 video_size: int = 224, num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last",
+                 num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
+                 limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
+                 prompt: str | None = None, seed: int = 0, shuffle: bool = True, pin_memory: bool = False,
+                 build: dict | None = None):
+        super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
+                         on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory)
+        self.drama_root = _expand(drama_root, "drama_root")
+        self.rolisp_dir = _expand(rolisp_dir, "rolisp_dir") if rolisp_dir else self.drama_root / "rolisp"
+        self.synthetic = dict(synthetic) if synthetic else None
+        self.build = dict(build or {})
+
+    def prepare_data(self) -> None:
+        root = self.drama_root
+        ann = root / "integrated_output_v2.json"
+        lock = root.parent / f".{root.name}.lock"
+        if not ann.is_file():
+            if self.synthetic is None:
+                raise FileNotFoundError(
+                    f"{ann} does not exist: point drama_root at the DRAMA release, or set `synthetic` "
+                    f"to generate the synthetic benchmark there")
+            from hilmd.data.synthetic import GenConfig, generate
+
+            with file_lock(lock):
+                if not ann.is_file():
+                    info = generate(root, GenConfig(**self.synthetic))
+                    print(f"[DramaRolispDataModule] generated {info['clips']} synthetic clips in {root} "
+                          f"({info['seconds']} s, {info['mb']} MB)", file=sys.stderr)
+        out = self.rolisp_dir
+        if all((out / f"{s}.json").is_file() for s in SPLITS):
+            return
+        with file_lock(out.parent / f".{out.name}.lock"):
+            if all((out / f"{s}.json").is_file() for s in SPLITS):
+                return
+            tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            build_rolisp(root, tmp, **self.build, log=lambda m: print(m, file=sys.stderr))
+            if out.exists():  # a partial folder (e.g. only some splits): fill in the missing files
+                for p in tmp.iterdir():
+                    if not (out / p.name).exists():
+                        p.replace(out / p.name)
+                shutil.rmtree(tmp)
+            else:
+                tmp.rename(out)
+
+    def setup(self, stage: str | None = None) -> None:
+        if not all((self.rolisp_dir / f"{s}.json").is_file() for s in SPLITS):
+            self.prepare_data()
+        super().setup(stage)
+
+    def load_split(self, split: str, skipped: Skipped) -> list[dict]:
+        path = self.rolisp_dir / f"{split}.json"
+        anns = load_rolisp(path, self.on_bad_sample, skipped)
+        combined = self.drama_root / "combined"
+        samples = []
+        for a in anns:
+            kf = combined / a["image_id"].lstrip("/")
+            samples.append({"id": a["id"], "image_id": a["image_id"], "caption": a["caption"],
+                            "box": [float(v) for v in a["boxes"]], "keyframe": kf, "video": find_video(kf.parent)})
+        return check_files(samples, self.on_bad_sample, skipped, str(path))
