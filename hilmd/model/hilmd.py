@@ -64,6 +64,16 @@ from .vision import TemporalStream, build_vit
 DETECTORS = ("query_aware", "detr", "mlp", "llm_numeric", "llm_vocab")
 
 
+def local_path(path: str | None) -> str | None:
+    """Expand ``$VAR`` / ``~`` in a weights path; paper-scale weights come from the environment."""
+    if not path:
+        return None
+    out = os.path.expanduser(os.path.expandvars(path))
+    if "$" in out:
+        raise ValueError(f"weights path {path!r}: environment variable not set (got {out!r})")
+    return out
+
+
 def _as(cls, value):
     if value is None:
         return cls()
@@ -111,8 +121,8 @@ class HiLMD(L.LightningModule):
             raise ValueError(f"llm.kind must be causal_lm | text_decoder, got {llm.kind!r}")
         if llm.kind == "text_decoder" and llm.pretrained:
             raise ValueError("llm.kind text_decoder is trained from scratch: llm.pretrained must be null")
-        tokenizer = build_tokenizer(llm.tokenizer or llm.pretrained)
-        lm = build_causal_lm(llm.config, llm.pretrained, vocab_size=len(tokenizer), dtype=llm.dtype)
+        tokenizer = build_tokenizer(local_path(llm.tokenizer) or local_path(llm.pretrained))
+        lm = build_causal_lm(llm.config, local_path(llm.pretrained), vocab_size=len(tokenizer), dtype=llm.dtype)
         training = "full" if llm.kind == "text_decoder" else llm.training
         self.llm = LanguageModel(lm, tokenizer, training, llm.lora_r, llm.lora_alpha, llm.lora_dropout,
                                  llm.lora_target_modules)
@@ -121,9 +131,9 @@ class HiLMD(L.LightningModule):
         # -- spatial perception stream: HRS encoder + P-Adapters ----------------------------------
         self.spatial_encoder: HRSEncoder | None = None
         p_adapters: dict[int, PAdapter] = {}
-        vit = build_vit(vision.kind, vision.config, vision.pretrained)
+        vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained))
         if spatial.enabled:
-            backbone = build_backbone(spatial.encoder, spatial.config, spatial.pretrained)
+            backbone = build_backbone(spatial.encoder, spatial.config, local_path(spatial.pretrained))
             self.spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
             n_blocks = len(vit.encoder.layers)
             blocks = (list(spatial.p_adapter_blocks) if spatial.p_adapter_blocks is not None
@@ -142,7 +152,7 @@ class HiLMD(L.LightningModule):
                 raise ValueError("projection.instruction_aware needs projection.type: qformer")
             self.projection = LinearProjection(self.vision.dim, llm_dim, self.vision.num_tokens)
         elif projection.type == "qformer":
-            qformer = build_qformer(self.vision.dim, projection.config, projection.pretrained,
+            qformer = build_qformer(self.vision.dim, projection.config, local_path(projection.pretrained),
                                     projection.instruction_aware)
             self.projection = QFormerProjection(qformer, self.vision.dim, llm_dim, projection.num_query_tokens,
                                                 self.vision.num_frames, projection.instruction_aware)
@@ -197,6 +207,10 @@ class HiLMD(L.LightningModule):
             return "spatial"
         if name.startswith("detector."):
             return "spatial"
+        if name.startswith("projection.qformer."):   # MiniGPT-4: pretrained Q-Former frozen, linear trains
+            p = self.settings["projection"]
+            frozen = p.frozen if p.frozen is not None else bool(p.pretrained)
+            return None if frozen else "mllm"
         if name.startswith("vision.st_adapters.") or name.startswith("projection."):
             return "mllm"
         if name.startswith("vision.vit."):
