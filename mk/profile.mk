@@ -1,0 +1,8 @@
+# Real-scale profile (issue 8): FLOPs and training memory against resolution at paper size, on meta tensors.
+PROFILE_RESOLUTIONS ?= 224 336 400 448 672 1000
+PROFILE_OUT ?= results/profile
+
+.PHONY: figure-resolution-cost
+figure-resolution-cost: install ## FLOPs / training memory vs resolution at paper size (Fig. compare a, b) -> results/profile
+	$(PY) -m hilmd.profile --resolutions $(PROFILE_RESOLUTIONS) --out $(PROFILE_OUT)
+	$(PY) -m hilmd.profile --params | tee $(PROFILE_OUT)/params.txt
