@@ -129,21 +129,21 @@ class ProfiledModel(nn.Module):
             m.config._attn_implementation = attn
         self.set_trainable()
 
-    # which parameters train: ViT, Q-Former (and its queries) and LLM frozen; the adapters, the
-    # HRS encoder, the frame embedding, the linear projection and the detector train.
+    # which parameters train, as ``HiLMD._param_group`` declares it at paper size (checked by a
+    # test): ViT, pretrained Q-Former and LLM frozen (LoRA adapters train); the ST- and P-Adapters,
+    # the HRS encoder, the query tokens, frame embedding and linear projection, and the detector train.
     def set_trainable(self) -> None:
         lora = [p for n, p in self.llm.named_parameters() if "lora_" in n]
         for p in self.parameters():
             p.requires_grad_(False)
         for p in lora:
             p.requires_grad_(True)
-        trainable = [self.temporal.st_adapters, self.temporal.p_adapters, self.spatial, self.projection.proj,
+        trainable = [self.temporal.st_adapters, self.temporal.p_adapters, self.spatial, self.projection,
                      self.detector]
         for m in trainable:
             if m is not None:
                 m.requires_grad_(True)
-        if self.projection.frame_embed is not None:
-            self.projection.frame_embed.requires_grad_(True)
+        self.projection.qformer.requires_grad_(False)   # pretrained (MiniGPT-4) Q-Former: frozen
 
     def inputs(self, device="meta", dtype=torch.float32) -> dict:
         s = self.size
@@ -238,48 +238,55 @@ def profile(resolutions: list[int], counting: Counting = "flops", size: PaperSiz
 
 
 # -- parameter counts ----------------------------------------------------------------------------
-def parameter_counts(size: PaperSize | None = None) -> dict[str, int]:
+def build_hilmd(size: PaperSize | None = None, encoder: str | None = None, training: str = "frozen"):
+    """The project's ``hilmd.model.HiLMD`` itself at paper size on meta (its own trainable declaration).
+
+    The Q-Former is marked frozen (``projection.frozen: true``), as it is when loaded from MiniGPT-4.
+    """
+    from hilmd.model import HiLMD
+    from hilmd.model.settings import LLMSettings, ProjectionSettings, SpatialSettings, VisionSettings
+
     size = size or PaperSize()
-    m = build("hilmd", 1000, size)
-    t = m.temporal
+    with torch.device("meta"):
+        return HiLMD(
+            vision=VisionSettings(kind="blip2", config=size.vit, num_frames=size.frames,
+                                  st_adapter_dim=size.st_adapter_dim),
+            spatial=SpatialSettings(encoder=encoder or size.hrs_encoder, dim=size.hrs_dim, num_scales=size.num_scales,
+                                    num_p_adapters=size.num_p_adapters, num_heads=size.p_adapter_heads),
+            projection=ProjectionSettings(type="qformer", config=size.qformer, frozen=True,
+                                          num_query_tokens=size.num_query_tokens),
+            llm=LLMSettings(config=size.llm | {"model_type": "llama"}, training=training, lora_r=size.lora_r,
+                            lora_alpha=size.lora_alpha, lora_target_modules=list(size.lora_target_modules)),
+        )
 
-    def n(mod, trainable_only=False):
-        if mod is None:
-            return 0
-        ps = mod.parameters() if isinstance(mod, nn.Module) else [mod]
-        return sum(p.numel() for p in ps if p.requires_grad or not trainable_only)
 
-    counts = {
-        "st_adapters": n(t.st_adapters),
-        "p_adapters": n(t.p_adapters),
-        "hrs_encoder": n(m.spatial),
-        "hrs_encoder.backbone": n(m.spatial.backbone),
-        "projection.linear": n(m.projection.proj),
-        "projection.frame_embed": n(m.projection.frame_embed),
-        "detector": n(m.detector),
-        "vit (frozen)": n(t.vit),
-        "qformer + queries (frozen)": n(m.projection.qformer) + n(m.projection.query_tokens),
-        "llm (frozen)": n(m.llm),
-    }
-    counts["trainable (LLM frozen)"] = sum(p.numel() for p in m.parameters() if p.requires_grad)
+def parameter_counts(size: PaperSize | None = None) -> dict[str, dict[str, int]]:
+    """Trainable parameters per part of ``HiLMD`` at paper size, for both HRS encoders and LLM modes."""
+    size = size or PaperSize()
+    out: dict[str, dict[str, int]] = {}
+    for encoder in ("hrs_resnet", "resnet50"):
+        for training in ("frozen", "lora"):
+            counts = build_hilmd(size, encoder, training).parameter_counts()
+            out[f"{encoder}, LLM {training}"] = {k: v["trainable"] for k, v in counts.items()}
+    frozen = build_hilmd(size, "resnet50").parameter_counts()
+    out["frozen parts (total)"] = {k: v["total"] - v["trainable"] for k, v in frozen.items()}
     h, layers = size.llm["hidden_size"], size.llm["num_hidden_layers"]
-    kv = h // size.llm["num_attention_heads"] * size.llm["num_key_value_heads"]
-    shapes = {"q_proj": (h, h), "k_proj": (h, kv), "v_proj": (h, kv), "o_proj": (h, h),
-              "gate_proj": (h, size.llm["intermediate_size"]), "up_proj": (h, size.llm["intermediate_size"]),
-              "down_proj": (size.llm["intermediate_size"], h)}
-    def lora(r, targets):
-        return layers * sum(r * (a + b) for k, (a, b) in shapes.items() if k in targets)
+    out["LoRA alternatives"] = {"r=16 q,v": layers * 16 * 2 * (h + h), "r=8 q,k,v,o": layers * 8 * 4 * (h + h),
+                                "r=64 q,v": layers * 64 * 2 * (h + h)}
+    return out
 
-    # the configured LoRA, checked against peft on the meta model, then alternatives for Table training
-    peft_model = build("hilmd", 224, size, training="lora")
-    peft_lora = sum(p.numel() for n_, p in peft_model.llm.named_parameters() if "lora_" in n_)
-    configured = lora(size.lora_r, size.lora_target_modules)
-    assert peft_lora == configured, (peft_lora, configured)
-    counts[f"lora (r={size.lora_r}, {'+'.join(size.lora_target_modules)}; configured)"] = configured
-    counts["trainable (LLM LoRA)"] = counts["trainable (LLM frozen)"] + configured
-    counts["lora alternative (r=16, q_proj+v_proj)"] = lora(16, ("q_proj", "v_proj"))
-    counts["lora alternative (r=8, q,k,v,o)"] = lora(8, ("q_proj", "k_proj", "v_proj", "o_proj"))
-    return counts
+
+def params_table(counts: dict[str, dict[str, int]]) -> str:
+    parts = sorted({k for v in counts.values() for k in v}, key=lambda k: (k == "all", k))
+    cols = list(counts)
+    lines = ["| part | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for part in parts:
+        cells = [f"{counts[c][part] / 1e6:.2f}M" if part in counts[c] else "" for c in cols]
+        lines.append(f"| {part} | " + " | ".join(cells) + " |")
+    lines.append(f"\npaper: {PAPER_PARAMS_M['spatial_stream_adapters']}M trainable (§3.2, spatial stream's "
+                 f"lightweight modules); Table training: Frozen {PAPER_PARAMS_M['trainable_frozen_llm']}M, "
+                 f"LoRA {PAPER_PARAMS_M['trainable_lora_llm']}M trainable")
+    return "\n".join(lines)
 
 
 # -- output --------------------------------------------------------------------------------------
@@ -356,14 +363,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print only the JSON rows")
     p.add_argument("--out", type=Path, default=Path("results/profile"))
     p.add_argument("--params", action="store_true", help="print trainable parameter counts per part at paper size")
-    p.add_argument("--text-tokens", type=int, default=PaperSize.text_tokens)
+    p.add_argument("--text-tokens", type=int, default=PaperSize.text_tokens,
+                   help="prompt + answer tokens beside the 32 visual tokens")
+    p.add_argument("--hrs-encoder", default=PaperSize.hrs_encoder, choices=["resnet50", "resnet101", "hrs_resnet"],
+                   help="HRS encoder of the hilmd rows (Table HRES: ResNet-50)")
     args = p.parse_args(argv)
-    size = PaperSize(text_tokens=args.text_tokens)
+    size = PaperSize(text_tokens=args.text_tokens, hrs_encoder=args.hrs_encoder)
     if args.params:
-        counts = parameter_counts(size)
-        for k, v in counts.items():
-            print(f"{k:45s} {v / 1e6:10.2f}M")
-        print(f"paper: {PAPER_PARAMS_M}")
+        print(params_table(parameter_counts(size)))
         return 0
     rows = profile(args.resolutions, args.counting, size)
     if args.json:

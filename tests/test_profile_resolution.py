@@ -74,6 +74,11 @@ def test_parameter_counts():
     size = prof.PaperSize()
     D, r = size.vit["hidden_size"], size.st_adapter_dim
     st_one = D * r + r + r * 3 + r + r * D + D  # down, depth-wise conv (3,1,1), up
-    assert c["st_adapters"] == size.vit["num_hidden_layers"] * st_one
-    assert c["trainable (LLM LoRA)"] - c["trainable (LLM frozen)"] == 32 * 8 * 2 * (4096 + 4096)
-    assert 900e6 < c["vit (frozen)"] < 1.1e9 and 6.5e9 < c["llm (frozen)"] < 7e9
+    frozen, lora = c["resnet50, LLM frozen"], c["resnet50, LLM lora"]
+    assert frozen["st_adapters"] == size.vit["num_hidden_layers"] * st_one
+    assert lora["all"] - frozen["all"] == lora["lora"] == 32 * 8 * 2 * (4096 + 4096)
+    assert frozen["vision"] == frozen["llm"] == 0
+    assert 900e6 < c["frozen parts (total)"]["vision"] < 1.1e9 and 6.5e9 < c["frozen parts (total)"]["llm"] < 7e9
+    # the profile's trainable set is the model's own declaration
+    profiled = prof.build("hilmd", 224, size)
+    assert sum(p.numel() for p in profiled.parameters() if p.requires_grad) == frozen["all"]
