@@ -1,0 +1,414 @@
+"""Stage 0: the tiny pretrained substitutes of the tiny scale, made offline and deterministically.
+
+The paper keeps a pre-aligned CLIP-ViT and a pre-trained LLM frozen and trains small adapters. A
+random frozen ViT and a random frozen LLM would make that setting meaningless, so the tiny scale
+starts, like the real pipeline, from pretrained parts -- which this module trains on the synthetic
+driving world (never on the benchmark's own clips: stage 0 renders its own, from another seed):
+
+* ``tokenizer/`` -- a byte-level BPE (the tokenizers library) saved as a ``PreTrainedTokenizerFast``;
+* ``llm/`` -- a tiny Llama (transformers ``LlamaForCausalLM``) trained as a language model on the
+  ROLISP caption language in the MiniGPT-4 conversation template (the stand-in for Vicuna knowing
+  English), with the numeric-box and trajectory answer forms;
+* ``clip/`` (and its vision tower alone, ``clip_vision/``) -- a tiny CLIP (transformers ``CLIPModel``) trained contrastively on synthetic frames
+  against descriptions of their objects (kind, colour, where, how near): the stand-in for CLIP's
+  image-text pre-alignment;
+* ``resnet50/``, ``vit_b/`` -- tiny ResNet-50-shaped and ViT-B-shaped backbones pretrained to
+  classify object crops (the stand-in for ImageNet pretraining in Table HRES's "Pretrain" rows).
+
+Everything is saved with ``save_pretrained`` and loaded by the model with ``from_pretrained`` --
+the same code path as real checkpoints. The folder name carries the recipe version
+(``artifacts/tiny-v1``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
+finished folder is reused (cached) unless ``--force``.
+
+``python -m hilmd.artifacts [--out artifacts] [--force]`` (``make artifacts``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hilmd.env import project_root, setup_environment
+
+RECIPE_VERSION = "tiny-v1"
+
+
+@dataclass
+class Stage0Recipe:
+    version: str = RECIPE_VERSION
+    seed: int = 7770  # stage 0's own synthetic world (the benchmark uses other seeds)
+    clips: int = 1200
+    width: int = 256  # render size (the tiny video is the half-resolution clip resized to 64^2)
+    height: int = 160
+    frames: int = 6
+    image_size: int = 64  # CLIP input (tiny video_size)
+    crop_size: int = 64  # HRS backbone pretraining crops
+    vocab_size: int = 1200
+    llm: dict = field(default_factory=lambda: dict(
+        hidden_size=256, intermediate_size=688, num_hidden_layers=4, num_attention_heads=4,
+        num_key_value_heads=4, max_position_embeddings=512, rms_norm_eps=1e-5, tie_word_embeddings=True))
+    llm_steps: int = 700
+    llm_batch: int = 32
+    llm_lr: float = 2e-3
+    clip_vision: dict = field(default_factory=lambda: dict(
+        hidden_size=128, intermediate_size=512, num_hidden_layers=4, num_attention_heads=4,
+        image_size=64, patch_size=8))
+    clip_text: dict = field(default_factory=lambda: dict(
+        hidden_size=128, intermediate_size=512, num_hidden_layers=2, num_attention_heads=4,
+        max_position_embeddings=32))
+    clip_steps: int = 500
+    clip_batch: int = 128
+    clip_lr: float = 1e-3
+    backbone_steps: int = 250
+    backbone_batch: int = 64
+    backbone_lr: float = 2e-3
+    resnet50: dict = field(default_factory=lambda: dict(
+        embedding_size=16, hidden_sizes=[32, 64, 128, 256], depths=[3, 4, 6, 3], layer_type="bottleneck"))
+    vit_b: dict = field(default_factory=lambda: dict(
+        hidden_size=128, num_hidden_layers=4, num_attention_heads=4, intermediate_size=512,
+        image_size=64, patch_size=16))
+
+
+def artifacts_dir(root: str | os.PathLike | None = None) -> Path:
+    base = Path(root) if root else project_root() / "artifacts"
+    return base / RECIPE_VERSION
+
+
+# ------------------------------------------------------------------------------------------
+# the stage-0 world: captions, object descriptions, frames and crops from the generator
+# ------------------------------------------------------------------------------------------
+def _where(box, width: int, height: int) -> str:
+    cx = 0.5 * (box[0] + box[2]) / width
+    h = (box[3] - box[1]) / height
+    side = "on the left" if cx < 0.38 else "on the right" if cx > 0.62 else "in the middle"
+    dist = "near" if h > 0.3 else "far away" if h < 0.08 else "ahead"
+    return f"{side} {dist}"
+
+
+def _describe(agent: dict, box, width: int, height: int) -> str:
+    kind = agent["subtype"] if agent["kind"] == "car" else agent["kind"]
+    colour = "" if agent["kind"] in ("cone", "traffic light") else agent["color"] + " "
+    return f"{colour}{kind} {_where(box, width, height)}".lower()
+
+
+def render_world(recipe: Stage0Recipe, progress: bool = True):
+    """Frames (64², RGB uint8), per-frame object descriptions, object crops + classes, texts."""
+    import cv2
+    from tqdm import tqdm
+
+    from hilmd.data.drama import DEFAULT_INTENTIONS, DEFAULT_SUGGESTIONS, clean_risk_sentence
+    from hilmd.data.synthetic import GenConfig, make_clip
+
+    cfg = GenConfig(clips=recipe.clips, seed=recipe.seed, width=recipe.width, height=recipe.height,
+                    frames=recipe.frames, invalid_fraction=0.0)
+    images, descriptions, crops, crop_labels, answers, trajectories = [], [], [], [], [], []
+    kinds = ["car", "van", "truck", "bus", "pedestrian", "cyclist", "cone", "traffic light"]
+    s = recipe.image_size
+    for i in tqdm(range(recipe.clips), desc="stage 0: rendering", disable=not progress, mininterval=2):
+        frames, rec, line, _ = make_clip(cfg, i)
+        intention = DEFAULT_INTENTIONS[" ".join(rec["Intention of Ego-vehicle"].lower().split())]
+        suggestion = DEFAULT_SUGGESTIONS[" ".join(rec["Suggestions (to the ego car)"].lower().split())]
+        answers.append(f"{clean_risk_sentence(rec['Caption'])}. The ego car {intention}. Please {suggestion}.")
+        box = line["risk_box"]
+        answers[-1] = (answers[-1], [box[0] / cfg.width, box[1] / cfg.height, box[2] / cfg.width,
+                                     box[3] / cfg.height])
+        trajectories.append(line["ego"]["future"])
+        for k in (0, len(frames) // 2, len(frames) - 1):
+            rgb = cv2.cvtColor(frames[k], cv2.COLOR_BGR2RGB)
+            images.append(cv2.resize(rgb, (s, s), interpolation=cv2.INTER_AREA))
+            descs = []
+            for a in line["agents"]:
+                b = a["boxes"][k]
+                if b is None or (b[2] - b[0]) * (b[3] - b[1]) < 4.0:
+                    continue
+                descs.append(_describe(a, b, cfg.width, cfg.height))
+                if k == len(frames) - 1 and a["kind"] in kinds:
+                    x1, y1 = max(int(b[0]), 0), max(int(b[1]), 0)
+                    x2, y2 = min(int(math.ceil(b[2])), cfg.width), min(int(math.ceil(b[3])), cfg.height)
+                    if x2 - x1 >= 3 and y2 - y1 >= 3:
+                        crop = rgb[y1:y2, x1:x2]
+                        crops.append(cv2.resize(crop, (recipe.crop_size, recipe.crop_size),
+                                                interpolation=cv2.INTER_LINEAR))
+                        crop_labels.append(kinds.index(a["kind"]))
+            descriptions.append(descs or ["an empty road"])
+    return {
+        "images": np.stack(images), "descriptions": descriptions, "crops": np.stack(crops),
+        "crop_labels": np.array(crop_labels), "answers": answers, "trajectories": trajectories,
+        "num_classes": len(kinds),
+    }
+
+
+def corpus(world: dict) -> list[str]:
+    """The LM's training texts: full conversations in the MiniGPT-4 template, without images."""
+    from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE, BoxText
+
+    box_text = BoxText()
+    head = DEFAULT_TEMPLATE.format(image="", prompt=DEFAULT_PROMPT)
+    traj_head = DEFAULT_TEMPLATE.format(image="", prompt="What are the future trajectories of the ego-car?")
+    texts = []
+    for (answer, box), traj in zip(world["answers"], world["trajectories"], strict=True):
+        texts.append(head + answer)
+        texts.append(head + box_text.append(answer, box))
+        texts.append(traj_head + ", ".join(f"({x:.2f}, {y:.2f})" for x, y in traj))
+    return texts
+
+
+# ------------------------------------------------------------------------------------------
+# (a) tokenizer, (b) LLM, (c) CLIP, (d) backbones
+# ------------------------------------------------------------------------------------------
+def train_tokenizer(texts: list[str], extra_texts: list[str], vocab_size: int, out: Path):
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    specials = ["<unk>", "<pad>", "<s>", "</s>"]
+    tok = Tokenizer(models.BPE(unk_token="<unk>"))
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(vocab_size=vocab_size, special_tokens=specials, show_progress=False,
+                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet())
+    tok.train_from_iterator(texts + extra_texts, trainer)
+    bos = tok.token_to_id("<s>")
+    tok.post_processor = processors.TemplateProcessing(single="<s> $A", pair="<s> $A <s> $B",
+                                                       special_tokens=[("<s>", bos)])
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="<unk>", pad_token="<pad>",
+                                   bos_token="<s>", eos_token="</s>")
+    fast.save_pretrained(out)
+    return fast
+
+
+def _seed(seed: int):
+    import torch
+
+    torch.manual_seed(seed)
+    return torch.Generator().manual_seed(seed)
+
+
+def _cosine(step: int, total: int, warmup: int = 20) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
+
+
+def train_llm(texts: list[str], tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
+    import torch
+    from transformers import LlamaConfig, LlamaForCausalLM
+
+    g = _seed(recipe.seed + 1)
+    cfg = LlamaConfig(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
+                      eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, **recipe.llm)
+    model = LlamaForCausalLM(cfg)
+    enc = [tokenizer(t)["input_ids"] + [tokenizer.eos_token_id] for t in texts]
+    opt = torch.optim.AdamW(model.parameters(), lr=recipe.llm_lr, weight_decay=0.01, betas=(0.9, 0.98))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _cosine(s, recipe.llm_steps))
+    model.train()
+    losses = []
+    for step in range(recipe.llm_steps):
+        idx = torch.randint(len(enc), (recipe.llm_batch,), generator=g).tolist()
+        t = max(len(enc[i]) for i in idx)
+        ids = torch.full((len(idx), t), tokenizer.pad_token_id)
+        labels = torch.full((len(idx), t), -100)
+        for r, i in enumerate(idx):
+            ids[r, : len(enc[i])] = torch.tensor(enc[i])
+            labels[r, : len(enc[i])] = torch.tensor(enc[i])
+        loss = model(input_ids=ids, attention_mask=(labels != -100).long(), labels=labels).loss
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if step % 100 == 0 or step == recipe.llm_steps - 1:
+            log(f"  llm step {step:4d}  loss {np.mean(losses[-20:]):.3f}")
+    model.eval()
+    model.save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    return {"final_loss": float(np.mean(losses[-50:])), "params": sum(p.numel() for p in model.parameters())}
+
+
+def train_clip(world: dict, tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
+    import torch
+    import torch.nn.functional as F
+    from transformers import CLIPConfig, CLIPModel
+
+    g = _seed(recipe.seed + 2)
+    text_cfg = dict(recipe.clip_text, vocab_size=len(tokenizer), eos_token_id=tokenizer.eos_token_id,
+                    bos_token_id=tokenizer.bos_token_id, pad_token_id=tokenizer.pad_token_id)
+    cfg = CLIPConfig(text_config=text_cfg, vision_config=dict(recipe.clip_vision), projection_dim=128)
+    model = CLIPModel(cfg)
+    images = torch.from_numpy(world["images"]).permute(0, 3, 1, 2).contiguous()  # N×3×64×64 uint8
+    mean = torch.tensor([0.48145466, 0.4578275, 0.40821073]).view(1, 3, 1, 1)
+    std = torch.tensor([0.26862954, 0.26130258, 0.27577711]).view(1, 3, 1, 1)
+    descs = world["descriptions"]
+    maxlen = recipe.clip_text["max_position_embeddings"]
+    opt = torch.optim.AdamW(model.parameters(), lr=recipe.clip_lr, weight_decay=0.1, betas=(0.9, 0.98))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _cosine(s, recipe.clip_steps))
+    rng = np.random.default_rng(recipe.seed + 2)
+    model.train()
+    losses, accs = [], []
+    for step in range(recipe.clip_steps):
+        idx = torch.randint(len(images), (recipe.clip_batch,), generator=g)
+        x = (images[idx].float() / 255.0 - mean) / std
+        texts = []
+        for i in idx.tolist():
+            d = descs[i]
+            pick = rng.choice(len(d), size=min(len(d), 2), replace=False)
+            texts.append(" and ".join(d[j] for j in sorted(pick)))
+        enc = [tokenizer(t)["input_ids"][: maxlen - 1] + [tokenizer.eos_token_id] for t in texts]
+        t = max(len(e) for e in enc)
+        ids = torch.full((len(enc), t), tokenizer.pad_token_id)
+        mask = torch.zeros((len(enc), t), dtype=torch.long)
+        for r, e in enumerate(enc):
+            ids[r, : len(e)] = torch.tensor(e)
+            mask[r, : len(e)] = 1
+        outputs = model(input_ids=ids, attention_mask=mask, pixel_values=x)
+        logits = outputs.logits_per_image
+        # captions that are identical strings are positives of each other, not negatives
+        same = torch.tensor([[a == b for b in texts] for a in texts], dtype=torch.float32)
+        target = same / same.sum(dim=1, keepdim=True)
+        loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.t(), target.t()))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        accs.append(float((same[torch.arange(len(texts)), logits.argmax(dim=1)] > 0).float().mean()))
+        if step % 100 == 0 or step == recipe.clip_steps - 1:
+            log(f"  clip step {step:4d}  loss {np.mean(losses[-20:]):.3f}  i->t acc {np.mean(accs[-20:]):.2f}")
+    model.eval()
+    model.save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    # The vision tower alone, which the model loads with CLIPVisionModel.from_pretrained.
+    from transformers import CLIPVisionModel
+
+    vision = CLIPVisionModel(cfg.vision_config)
+    vision.vision_model.load_state_dict(model.vision_model.state_dict())
+    vision.save_pretrained(out.with_name("clip_vision"))
+    return {"final_loss": float(np.mean(losses[-50:])), "image_to_text_acc": float(np.mean(accs[-50:])),
+            "chance_acc": 1.0 / recipe.clip_batch, "params": sum(p.numel() for p in model.parameters())}
+
+
+def train_backbone(kind: str, world: dict, recipe: Stage0Recipe, out: Path, log) -> dict:
+    """Classification pretraining of a tiny HF backbone on object crops (ImageNet's stand-in)."""
+    import torch
+    import torch.nn.functional as F
+    from transformers import ResNetConfig, ResNetModel, ViTConfig, ViTModel
+
+    g = _seed(recipe.seed + (3 if kind == "resnet50" else 4))
+    if kind == "resnet50":
+        backbone = ResNetModel(ResNetConfig(**recipe.resnet50))
+        width = recipe.resnet50["hidden_sizes"][-1]
+    else:
+        backbone = ViTModel(ViTConfig(**recipe.vit_b), add_pooling_layer=False)
+        width = recipe.vit_b["hidden_size"]
+    head = torch.nn.Linear(width, world["num_classes"])
+    crops = torch.from_numpy(world["crops"]).permute(0, 3, 1, 2).contiguous()
+    labels = torch.from_numpy(world["crop_labels"]).long()
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    params = list(backbone.parameters()) + list(head.parameters())
+    opt = torch.optim.AdamW(params, lr=recipe.backbone_lr, weight_decay=0.05)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _cosine(s, recipe.backbone_steps))
+    backbone.train()
+    losses, accs = [], []
+    for step in range(recipe.backbone_steps):
+        idx = torch.randint(len(crops), (recipe.backbone_batch,), generator=g)
+        x = (crops[idx].float() / 255.0 - mean) / std
+        if kind == "resnet50":
+            feat = backbone(pixel_values=x).pooler_output.flatten(1)
+        else:
+            feat = backbone(pixel_values=x).last_hidden_state[:, 0]
+        logits = head(feat)
+        loss = F.cross_entropy(logits, labels[idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        accs.append(float((logits.argmax(1) == labels[idx]).float().mean()))
+        if step % 100 == 0 or step == recipe.backbone_steps - 1:
+            log(f"  {kind} step {step:4d}  loss {np.mean(losses[-20:]):.3f}  acc {np.mean(accs[-20:]):.2f}")
+    backbone.eval()
+    backbone.save_pretrained(out)
+    counts = np.bincount(world["crop_labels"], minlength=world["num_classes"])
+    return {"final_loss": float(np.mean(losses[-50:])), "train_acc": float(np.mean(accs[-50:])),
+            "majority_acc": float(counts.max() / counts.sum()),
+            "params": sum(p.numel() for p in backbone.parameters())}
+
+
+# ------------------------------------------------------------------------------------------
+def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) -> dict:
+    import torch
+
+    recipe = recipe or Stage0Recipe()
+    torch.set_num_threads(max(1, min(4, os.cpu_count() or 1)))
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    record: dict = {"recipe": asdict(recipe), "times_s": {}, "results": {}}
+
+    def log(msg: str) -> None:
+        if progress:
+            print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    world = render_world(recipe, progress)
+    record["times_s"]["render"] = time.perf_counter() - t0
+    texts = corpus(world)
+    clip_texts = [" and ".join(d) for d in world["descriptions"]]
+
+    t = time.perf_counter()
+    tokenizer = train_tokenizer(texts, clip_texts, recipe.vocab_size, tmp / "tokenizer")
+    record["times_s"]["tokenizer"] = time.perf_counter() - t
+    record["results"]["tokenizer"] = {"vocab_size": len(tokenizer)}
+    for name, fn in (("llm", lambda p: train_llm(texts, tokenizer, recipe, p, log)),
+                     ("clip", lambda p: train_clip(world, tokenizer, recipe, p, log)),
+                     ("resnet50", lambda p: train_backbone("resnet50", world, recipe, p, log)),
+                     ("vit_b", lambda p: train_backbone("vit_b", world, recipe, p, log))):
+        t = time.perf_counter()
+        log(f"stage 0: {name}")
+        record["results"][name] = fn(tmp / name)
+        record["times_s"][name] = time.perf_counter() - t
+    record["times_s"]["total"] = time.perf_counter() - t0
+    from hilmd.runinfo import run_info
+
+    record["run_info"] = run_info()
+    (tmp / "stage0.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)  # atomic: a folder named for the recipe is always complete
+    log(f"stage 0 done in {record['times_s']['total']:.0f} s -> {out}")
+    return record
+
+
+def ensure_artifacts(scale: str = "tiny", root: str | os.PathLike | None = None, force: bool = False) -> Path | None:
+    """Build the stage-0 artifacts when ``scale`` needs them and they are missing (cached)."""
+    if scale != "tiny":
+        return None
+    out = artifacts_dir(root)
+    if force or not (out / "stage0.json").is_file():
+        build(out)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    setup_environment()
+    ap = argparse.ArgumentParser(prog="python -m hilmd.artifacts", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=None, help="artifacts root (default: <project>/artifacts)")
+    ap.add_argument("--force", action="store_true", help="rebuild even when cached")
+    args = ap.parse_args(argv)
+    out = ensure_artifacts("tiny", args.out, args.force)
+    print(json.dumps(json.loads((out / "stage0.json").read_text())["times_s"], indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
