@@ -135,6 +135,7 @@ def test_own_fixture_equals_pycocoevalcap(own_case):
     assert ours["n"] == 16 and ours["n_missing"] == 1
 
 
+@pytest.mark.shared
 def test_real_rolisp_captions_equal_pycocoevalcap(real_case):
     ours, direct, anns, preds = real_case
     _assert_equal(ours, direct)

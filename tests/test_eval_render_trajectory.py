@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from hilmd.evaluation import compute_metrics
-from hilmd.evaluation.render import PRED_COLOR, REF_COLOR, box_to_pixels, draw_prediction, save_prediction_grid
+from hilmd.evaluation.render import (
+    PRED_COLOR,
+    REF_COLOR,
+    box_to_pixels,
+    draw_prediction,
+    save_prediction_grid,
+)
 from hilmd.evaluation.trajectory import parse_waypoints, trajectory_metrics
 
 # ------------------------------------------------------------------------------------------ render

@@ -6,8 +6,7 @@ import sys
 
 import pytest
 
-from hilmd.evaluation import compute_metrics
-from hilmd.evaluation import semantic
+from hilmd.evaluation import compute_metrics, semantic
 
 
 def _model_or_skip():

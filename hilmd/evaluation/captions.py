@@ -163,8 +163,10 @@ def spice_score(cfg: SpiceConfig, gts: Mapping, res: Mapping) -> float:
 class CaptionScorer:
     """pycocoevalcap's scorers, with the METEOR Java process started once and reused.
 
-    Measured on a 2-core machine: METEOR's start-up (JVM + paraphrase tables) ~9 s, then ~4 s for
-    2,544 captions; one PTB tokenizer call ~0.3 s. Use as a context manager or call ``close()``.
+    Measured on a shared 2-core machine: METEOR's start-up (JVM + paraphrase tables) ~9 s (up to ~20 s
+    under load), then ~4 s for 2,544 captions; one PTB tokenizer call ~0.25 s (JVM start included);
+    BLEU / ROUGE-L / CIDEr on 2,544 captions 0.5 / 0.4 / 1.0 s; the whole ``compute_metrics`` on the
+    official val split ~17 s (~38 s under load). Use as a context manager or call ``close()``.
     """
 
     def __init__(self):
