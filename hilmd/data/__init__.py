@@ -8,12 +8,14 @@
   :class:`TrajectoryQADataModule`
 """
 
-from hilmd.data.datamodule import DramaRolispDataModule
-
 __all__ = ["DramaRolispDataModule", "ShikraRDDataModule", "TrajectoryQADataModule"]
 
 
-def __getattr__(name):  # the other two are added by their own modules
+def __getattr__(name):  # lazy: `python -m hilmd.data.rolisp` must not import torch / lightning
+    if name == "DramaRolispDataModule":
+        from hilmd.data.datamodule import DramaRolispDataModule
+
+        return DramaRolispDataModule
     if name == "ShikraRDDataModule":
         from hilmd.data.shikra import ShikraRDDataModule
 
