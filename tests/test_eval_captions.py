@@ -87,7 +87,7 @@ def meteor():
 
 @pytest.fixture(scope="module")
 def scorer():
-    with CaptionScorer() as s:
+    with CaptionScorer(start=True) as s:  # both JVMs start now, their start-ups overlap
         yield s
 
 
@@ -99,7 +99,7 @@ def _refs_hyps(anns, preds):
 
 
 @pytest.fixture(scope="module")
-def own_case(meteor, scorer):
+def own_case(scorer, meteor):
     data = json.loads(FIXTURE.read_text())
     anns, preds = data["annotations"], data["predictions"]
     ours = compute_metrics(anns, preds, metrics=["captions"], scorer=scorer)
@@ -108,7 +108,7 @@ def own_case(meteor, scorer):
 
 
 @pytest.fixture(scope="module")
-def real_case(meteor, scorer):
+def real_case(scorer, meteor):
     if not OFFICIAL_VAL.is_file():
         pytest.skip(f"{OFFICIAL_VAL} is absent (a clone without ../shared)")
     anns = json.loads(OFFICIAL_VAL.read_text())["annotations"][::51][:50]

@@ -169,8 +169,16 @@ class CaptionScorer:
     official val split ~17 s (~38 s under load). Use as a context manager or call ``close()``.
     """
 
-    def __init__(self):
+    def __init__(self, start: bool = False):
         self._meteor = None
+        if start:
+            self.start()
+
+    def start(self) -> CaptionScorer:
+        """Launch the METEOR JVM now, without waiting for it: its ~9 s start-up then overlaps whatever
+        runs before the first ``score`` (e.g. generation over the validation split)."""
+        _ = self.meteor
+        return self
 
     @property
     def meteor(self):
