@@ -134,6 +134,9 @@ class _ClipDataModule(L.LightningDataModule):
             raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
         self.loader = ClipLoader(video_size, num_frames, hr_size, hr_frame, num_hr_frames)
         self.batch_size, self.num_workers = int(batch_size), int(num_workers)
+        cap = os.environ.get("HILMD_NUM_WORKERS")  # tests / CI cap the workers (tests/conftest.py)
+        if cap not in (None, ""):
+            self.num_workers = min(self.num_workers, int(cap))
         self.on_bad_sample = on_bad_sample
         self.limits = {"train": limit_train, "val": limit_val, "test": limit_test}
         self.prompt, self.seed, self.shuffle, self.pin_memory = prompt, int(seed), bool(shuffle), bool(pin_memory)

@@ -176,8 +176,8 @@ def sample_scene(rng: np.random.Generator, duration: float) -> Scene:
     name = str(rng.choice(names, p=p / p.sum()))
     T = duration
     ll, lr = int(rng.integers(1, 3)), int(rng.integers(1, 3))
-    if name == "cut_in":
-        ll, lr = max(ll, 1), max(lr, 1)
+    if name in ("cut_in", "ped_cross", "cyclist_cross", "ped_along"):
+        lr = ll  # a symmetric road: the look-alike stands at the mirrored position of the risk object
     v = float(rng.uniform(6.0, 12.0))
     agents: list[Agent] = []
     side = float(rng.choice([-1.0, 1.0]))
@@ -225,7 +225,7 @@ def sample_scene(rng: np.random.Generator, duration: float) -> Scene:
         rel = d * float(rng.uniform(0.35, 0.6)) / T  # m/s, mean |relative speed| over the clip
         if name == "lead_brake":
             az = -float(rng.uniform(2.0, 4.0))
-            vz0 = v - rel + 0.5 * (-az) * T  # speed at t=0 (mean relative speed = rel, closing)
+            vz0 = v - rel + 0.5 * az * T  # speed at t=0 (mean relative speed over the clip: -rel)
             vz0 = max(vz0, 0.0)
             motion, sentence = "braking", f"There is {_article(color)} {_name(color, sub)} slowing down in the ego lane."
             suggestion, future = RAW_SLOW, "stop"
