@@ -164,7 +164,12 @@ class HiLMDCLI(LightningCLI):
         trainer_cfg = self._get(self.config_init, "trainer", default={})
         if trainer_cfg.get("logger") in (None, True):
             kwargs.setdefault("logger", self._loggers())
+        from hilmd.predict import PredictionPictures, PredictionWriter
+
+        extra = {"predict": [PredictionWriter()], "test": [PredictionPictures()],
+                 "fit": [PredictionPictures()] if self._cfg().get("test_after_fit") else []}
         trainer = super().instantiate_trainer(**kwargs)
+        trainer.callbacks.extend(extra.get(self.subcommand, []))
         # Checkpoints live in the run directory (not under the first logger's folder).
         for cb in trainer.checkpoint_callbacks:
             if isinstance(cb, ModelCheckpoint) and cb.dirpath is None:

@@ -171,9 +171,8 @@ class TextProcessor:
         return ids
 
     def answer_text(self, answer: str, box: Sequence[float] | None = None) -> str:
-        if self.box_text is not None:
-            if box is None:
-                raise ValueError(f"detector writes boxes into the answer, but no box was given for {answer!r}")
+        # A sample without a box (trajectory QA, prediction on new clips) has no box sentence.
+        if self.box_text is not None and box is not None:
             return self.box_text.append(answer, box)
         return answer
 

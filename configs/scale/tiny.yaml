@@ -1,0 +1,56 @@
+# Scale "tiny" (the default of `make table-*`): the synthetic DRAMA-format benchmark (DESIGN §4)
+# and the tiny substitutes pretrained offline by stage 0 (`make artifacts`, artifacts/tiny-v1):
+# a tiny CLIP vision tower (4 blocks, 128 wide, 64² frames, 8² patches), a tiny Llama (4 layers,
+# 256 wide) with its own BPE tokenizer, tiny ResNet-50 / ViT-B backbones for Table HRES.
+# Sized so that one run of the full HiLM-D (fit, then test) takes a few minutes on a 2-core CPU.
+# Composed last; the sweep runner puts it there and builds the artifacts first.
+model:
+  init_args:
+    vision:
+      kind: clip
+      pretrained: artifacts/tiny-v1/clip_vision
+      config: null
+      st_adapter_dim: 32
+      pool_tokens: 16
+    spatial:
+      config: {widths: [32, 64, 128, 256], depths: [1, 1, 1, 1]}
+      dim: 128
+      num_heads: 4
+    projection:
+      type: linear
+      pretrained: null
+    llm:
+      pretrained: artifacts/tiny-v1/llm
+      tokenizer: null
+      config: null
+      dtype: null
+      lora_r: 8
+      lora_alpha: 16
+    detector:
+      dim: 128
+      num_heads: 4
+      num_bins: 100
+    optim:
+      lr_mllm: 1.0e-3
+      lr_spatial: 1.0e-3
+      warmup_steps: 20
+    generation:
+      max_new_tokens: 48
+data:
+  class_path: hilmd.data.DramaRolispDataModule
+  init_args:
+    drama_root: data/synthetic_tiny
+    synthetic: {clips: 1000, seed: 0, width: 512, height: 320, frames: 6}
+    video_size: 64
+    num_frames: 5
+    hr_size: 256
+    batch_size: 16
+    num_workers: 1
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_steps: 300
+  num_sanity_val_steps: 0
+  check_val_every_n_epoch: 1000
+  log_every_n_steps: 10
+  enable_progress_bar: true
