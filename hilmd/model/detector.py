@@ -51,10 +51,13 @@ def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 class MLP(nn.Module):
-    def __init__(self, din: int, dhidden: int, dout: int, layers: int = 3):
+    def __init__(self, din: int, dhidden: int, dout: int, layers: int = 3, last_bias: bool = True):
         super().__init__()
         dims = [din] + [dhidden] * (layers - 1) + [dout]
-        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        n = len(dims) - 1
+        self.layers = nn.ModuleList(
+            nn.Linear(a, b, bias=last_bias or i < n - 1) for i, (a, b) in enumerate(zip(dims[:-1], dims[1:]))
+        )
 
     def forward(self, x):
         for i, layer in enumerate(self.layers):
@@ -80,7 +83,8 @@ class QueryAwareDetector(nn.Module):
         self.attn = nn.MultiheadAttention(dim, num_heads, batch_first=True)
         self.norm = nn.LayerNorm(dim)
         self.box_head = MLP(dim, dim, 4, 3)
-        self.score_head = MLP(dim, dim, 1, 3)
+        # the score's last layer has no bias: a bias shared by all scales cancels in the softmax
+        self.score_head = MLP(dim, dim, 1, 3, last_bias=False)
         self.uses_query = not learned_query
         self.uses_features = True
 

@@ -448,7 +448,7 @@ class HiLMD(L.LightningModule):
     # =========================================================================================
     def training_step(self, batch, batch_idx):
         losses, _ = self(batch)
-        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, prog_bar=False,
+        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items() if k != "loss"}, prog_bar=False,
                       batch_size=batch["video"].shape[0])
         self.log("train/loss", losses["loss"].detach(), prog_bar=True, batch_size=batch["video"].shape[0])
         return losses["loss"]

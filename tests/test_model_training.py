@@ -1,0 +1,165 @@
+"""Trainable / frozen declaration, gradients, one optimisation step, parameter counts per axis."""
+
+import pytest
+import torch
+from model_helpers import perturb_zero_init, tiny_batch, tiny_model
+
+# every detector type frozen, and LoRA with the two detectors whose trainable sets differ most
+CASES = [(d, "frozen") for d in ("query_aware", "detr", "mlp", "llm_numeric", "llm_vocab")]
+CASES += [("query_aware", "lora"), ("llm_vocab", "lora")]
+
+
+def _step(model, batch):
+    model.optimizers = None
+    opt = model.configure_optimizers()
+    opt = opt["optimizer"] if isinstance(opt, dict) else opt
+    model.train()
+    losses, _ = model(batch)
+    opt.zero_grad()
+    losses["loss"].backward()
+    return opt, losses
+
+
+@pytest.mark.parametrize("det,training", CASES)
+def test_gradients_reach_exactly_the_trainable_parameters_and_a_step_lowers_the_loss(det, training):
+    # the loss is compared in train mode (BatchNorm on batch statistics, as in the step itself);
+    # LoRA dropout is 0 so that the two evaluations are deterministic
+    model = tiny_model(detector={"type": det}, llm={"training": training, "lora_dropout": 0.0},
+                       optim={"lr_mllm": 1e-3, "lr_spatial": 1e-3, "max_steps": 10})
+    perturb_zero_init(model)
+    batch = tiny_batch(model)
+    model.train()
+
+    def objective(losses):
+        # L_act's target (the best-IoU scale) moves with the boxes, so one step may flip it and raise
+        # L_act by a discrete jump; the step must lower the rest of the objective, whose target is fixed.
+        lam = model.criterion.lambda_det
+        return float(losses["loss"] - lam * losses.get("loss_act", 0.0))
+
+    with torch.no_grad():
+        before = objective(model(batch)[0])
+    opt, losses = _step(model, batch)
+    if det in ("query_aware", "detr", "mlp"):
+        assert {"loss_cap", "loss_box"} <= set(losses)
+    else:
+        assert set(losses) == {"loss", "loss_cap"}
+    groups = model.trainable_parameter_groups()
+    trainable = {n for g in groups.values() for n, _ in g}
+    for name, p in model.named_parameters():
+        if name in trainable:
+            assert p.requires_grad, name
+            assert p.grad is not None and p.grad.abs().sum() > 0, f"no gradient for trainable {name}"
+        else:
+            assert not p.requires_grad and p.grad is None, f"frozen {name} got a gradient"
+    assert all(not n.startswith("vision.vit.") for n in trainable)
+    if training == "frozen":
+        assert all(not n.startswith("llm.model.") for n in trainable)
+    else:
+        assert {n for n in trainable if n.startswith("llm.model.")} == {
+            n for n, _ in model.named_parameters() if "lora_" in n}
+    assert any(n.startswith("llm.added.") for n in trainable) == (det == "llm_vocab")
+    opt.step()
+    with torch.no_grad():
+        after = objective(model(batch)[0])
+    assert after < before, (before, after)
+
+
+def test_frozen_parts_stay_in_eval_mode():
+    model = tiny_model(llm={"training": "lora"})
+    model.train()
+    assert not model.vision.vit.training
+    assert model.spatial_encoder.training and model.vision.st_adapters.training
+    drop = [m for n, m in model.llm.model.named_modules() if "lora_dropout" in n]
+    assert drop and all(m.training for m in drop)
+    base = [m for n, m in model.llm.model.named_modules() if n.endswith("self_attn")]
+    assert base and not any(m.training for m in base)
+
+
+def test_text_decoder_trains_fully_from_scratch():
+    model = tiny_model(llm={"kind": "text_decoder"})
+    counts = model.parameter_counts()
+    assert counts["llm"]["trainable"] == counts["llm"]["total"] > 0
+
+
+def test_independent_mode_stops_detector_gradients_at_its_inputs():
+    batch = None
+    grads = {}
+    for mode in ("joint", "independent"):
+        model = tiny_model(loss={"mode": mode, "lambda_det": 1.0})
+        perturb_zero_init(model)
+        batch = batch or tiny_batch(model)
+        model.train()
+        losses, _ = model(batch)
+        (losses["loss_box"] + losses["loss_act"]).backward()
+        grads[mode] = {n: p.grad for n, p in model.named_parameters() if p.requires_grad}
+    # joint: L_det reaches the spatial stream and the projection; independent: only the detector head
+    assert grads["joint"]["projection.proj.weight"].abs().sum() > 0
+    assert grads["joint"]["spatial_encoder.proj.0.weight"].abs().sum() > 0
+    for n, g in grads["independent"].items():
+        if not n.startswith("detector."):
+            assert g is None or g.abs().sum() == 0, n
+    assert grads["independent"]["detector.box_head.layers.0.weight"].abs().sum() > 0
+
+
+def test_parameter_counts_follow_the_axes():
+    base = tiny_model().parameter_counts()
+    more_p = tiny_model(spatial={"num_p_adapters": 4}).parameter_counts()
+    no_p = tiny_model(spatial={"num_p_adapters": 0}).parameter_counts()
+    assert more_p["p_adapters"]["total"] == 2 * base["p_adapters"]["total"]
+    assert "p_adapters" not in no_p and more_p["all"]["trainable"] > base["all"]["trainable"]
+    ungated = tiny_model(spatial={"alpha_gate": False}).parameter_counts()
+    assert ungated["p_adapters"]["total"] == base["p_adapters"]["total"] - 2          # one alpha per adapter
+    lora = tiny_model(llm={"training": "lora"}).parameter_counts()
+    assert lora["lora"]["total"] == lora["lora"]["trainable"] > 0
+    assert lora["all"]["total"] - base["all"]["total"] == lora["lora"]["total"]         # LoRA adds only LoRA
+    assert lora["all"]["trainable"] - base["all"]["trainable"] == lora["lora"]["total"]
+    for part in base:
+        if part != "all":
+            assert lora[part] == base[part], part
+    no_st = tiny_model(vision={"st_adapter": False}).parameter_counts()
+    assert "st_adapters" not in no_st
+    no_sps = tiny_model(spatial={"enabled": False}).parameter_counts()
+    assert "hrs_encoder" not in no_sps and "p_adapters" not in no_sps
+    one_scale = tiny_model(spatial={"num_scales": 1}).parameter_counts()
+    assert one_scale["hrs_encoder"]["total"] < base["hrs_encoder"]["total"]
+    qformer = tiny_model(projection={"type": "qformer"}).parameter_counts()
+    assert qformer["projection"]["total"] > base["projection"]["total"]
+    llm_text = tiny_model(detector={"type": "llm_numeric"}).parameter_counts()
+    assert "detector" not in llm_text
+    vocab = tiny_model(detector={"type": "llm_vocab"}).parameter_counts()
+    assert vocab["added_tokens"]["trainable"] == vocab["added_tokens"]["total"] > base["added_tokens"]["total"]
+
+
+def test_optimizer_two_learning_rates():
+    model = tiny_model(optim={"lr_mllm": 1e-4, "lr_spatial": 4e-4, "max_steps": 100, "warmup_steps": 10})
+    cfg = model.configure_optimizers()
+    opt, sched = cfg["optimizer"], cfg["lr_scheduler"]["scheduler"]
+    lrs = {g["name"]: g["lr"] for g in opt.param_groups}
+    assert lrs["mllm"] == pytest.approx(1e-5) and lrs["spatial"] == pytest.approx(4e-5)   # warmup 1/10
+    for _ in range(10):
+        opt.step()
+        sched.step()
+    lrs = {g["name"]: g["lr"] for g in opt.param_groups}
+    assert lrs["mllm"] == pytest.approx(1e-4) and lrs["spatial"] == pytest.approx(4e-4)
+    names = {g["name"] for g in opt.param_groups}
+    assert {"mllm", "spatial", "mllm_no_decay", "spatial_no_decay"} == names
+
+
+@pytest.mark.parametrize("overrides", [
+    {"projection": {"type": "qformer", "instruction_aware": True, "config": {
+        "hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2, "intermediate_size": 32,
+        "use_qformer_text_input": True}}, "spatial": {"enabled": False}, "vision": {"st_adapter": False}},
+    {"spatial": {"encoder": "none"}},
+    {"detector": {"token": "prompt_end", "box_loss": "weighted"}},
+])
+def test_variants_train_and_generate(overrides):
+    model = tiny_model(optim={"max_steps": 10}, **overrides)
+    batch = tiny_batch(model, num_hr=2)
+    opt, losses = _step(model, batch)
+    assert torch.isfinite(losses["loss"])
+    model.eval()
+    preds = model.generate(batch)
+    assert [p["id"] for p in preds] == batch["id"]
+    for p in preds:
+        assert len(p["boxes"]) == 4 and all(0.0 <= v <= 1.0 for v in p["boxes"])
+        assert isinstance(p["caption"], str)
