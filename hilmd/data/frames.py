@@ -86,26 +86,12 @@ def read_image(path: Path, ann_id) -> np.ndarray:
     return img
 
 
-def frame_count(path: Path, ann_id=None) -> int:
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise FrameError(f"unreadable video {path} (annotation {ann_id!r})")
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        if n <= 0:  # the container does not say: count by grabbing
-            n = 0
-            while cap.grab():
-                n += 1
-        return n
-    finally:
-        cap.release()
+def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
+    """Open a clip once: n = its frame count, then decode only ``indices_for(n)``.
 
-
-def read_video_frames(path: Path, wanted: list[int] | None, ann_id, n: int | None = None) -> tuple[dict, int]:
-    """{index: BGR frame} for the wanted indices (all when None) and the clip's frame count.
-
-    When ``wanted`` are given as fractions of an unknown length, pass n=None and use
-    :func:`load_clip`; here ``wanted`` are absolute indices.
+    Frames before the last needed one are ``grab()``-bed, only the needed ones ``retrieve()``-d.
+    When the container does not state its length, every frame is decoded once and n counted.
+    Returns ({index: BGR frame}, n).
     """
     if not path.is_file():
         raise FrameError(f"missing video {path} (annotation {ann_id!r})")
@@ -113,23 +99,32 @@ def read_video_frames(path: Path, wanted: list[int] | None, ann_id, n: int | Non
     try:
         if not cap.isOpened():
             raise FrameError(f"unreadable video {path} (annotation {ann_id!r})")
-        want = None if wanted is None else set(wanted)
-        last = None if wanted is None else max(wanted)
-        out, i = {}, 0
-        while last is None or i <= last:
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        if n <= 0:
+            frames = []
+            while True:
+                ok, f = cap.read()
+                if not ok or f is None:
+                    break
+                frames.append(f)
+            if not frames:
+                raise FrameError(f"unreadable video {path}: no frame decodes (annotation {ann_id!r})")
+            return {i: frames[i] for i in set(indices_for(len(frames)))}, len(frames)
+        want = set(indices_for(n))
+        last, out, i = max(want), {}, 0
+        while i <= last:
             if not cap.grab():
                 break
-            if want is None or i in want:
+            if i in want:
                 ok, f = cap.retrieve()
                 if not ok or f is None:
                     raise FrameError(f"unreadable frame {i} of video {path} (annotation {ann_id!r})")
                 out[i] = f
             i += 1
-        if want is not None and not want.issubset(out):
-            raise FrameError(f"video {path} has {i} readable frames, needed index {last} (annotation {ann_id!r})")
-        if not out:
-            raise FrameError(f"video {path} has no readable frames (annotation {ann_id!r})")
-        return out, i
+        if not want.issubset(out):
+            raise FrameError(f"unreadable video {path}: {i} of its {n} frames decode, index {last} is needed "
+                             f"(annotation {ann_id!r})")
+        return out, n
     finally:
         cap.release()
 
@@ -160,10 +155,14 @@ class ClipLoader:
         else:
             if video is None:
                 raise FrameError(f"no video for annotation {ann_id!r} (keyframe {keyframe})")
-            n = frame_count(video, ann_id)
+
+            def need(n):
+                hi = hr_indices(n, self.hr_frame, self.num_hr_frames)
+                return sorted(set(video_indices(n, self.num_frames))
+                              | {i for i in hi if not (i == n - 1 and keyframe is not None)})
+
+            cache, n = read_video(video, need, ann_id)
             vi, hi = video_indices(n, self.num_frames), hr_indices(n, self.hr_frame, self.num_hr_frames)
-            need = set(vi) | {i for i in hi if not (i == n - 1 and keyframe is not None)}
-            cache, _ = read_video_frames(video, sorted(need), ann_id)
             cache_hr = dict(cache)
             if keyframe is not None and n - 1 in hi:
                 cache_hr[n - 1] = read_image(keyframe, ann_id)
