@@ -288,11 +288,7 @@ def train_clip(world: dict, tokenizer, recipe: Stage0Recipe, out: Path, log) -> 
     model.save_pretrained(out)
     tokenizer.save_pretrained(out)
     # The vision tower alone, which the model loads with CLIPVisionModel.from_pretrained.
-    from transformers import CLIPVisionModel
-
-    vision = CLIPVisionModel(cfg.vision_config)
-    vision.vision_model.load_state_dict(model.vision_model.state_dict())
-    vision.save_pretrained(out.with_name("clip_vision"))
+    model.vision_model.save_pretrained(out.with_name("clip_vision"))  # a CLIPVisionModel
     return {"final_loss": float(np.mean(losses[-50:])), "image_to_text_acc": float(np.mean(accs[-50:])),
             "chance_acc": 1.0 / recipe.clip_batch, "params": sum(p.numel() for p in model.parameters())}
 

@@ -1,0 +1,98 @@
+"""Stage 0 on a miniature recipe: deterministic, saved with save_pretrained, loaded by the model."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from hilmd.artifacts import Stage0Recipe, build, ensure_artifacts
+
+MINI = dict(clips=16, llm_steps=3, clip_steps=3, backbone_steps=2, clip_batch=16, llm_batch=8,
+            backbone_batch=8, vocab_size=400,
+            llm=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
+                     num_key_value_heads=2, max_position_embeddings=256, tie_word_embeddings=True),
+            clip_vision=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
+                             image_size=64, patch_size=16),
+            clip_text=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
+                           max_position_embeddings=32),
+            resnet50=dict(embedding_size=8, hidden_sizes=[8, 16, 32, 64], depths=[1, 1, 1, 1],
+                          layer_type="bottleneck"),
+            vit_b=dict(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64,
+                       image_size=64, patch_size=16))
+
+
+@pytest.fixture(scope="module")
+def mini_artifacts(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stage0") / "tiny-v1"
+    record = build(out, Stage0Recipe(**MINI), progress=False)
+    return out, record
+
+
+def test_stage0_writes_every_artifact_with_its_record(mini_artifacts):
+    out, record = mini_artifacts
+    for name in ("tokenizer", "llm", "clip", "clip_vision", "resnet50", "vit_b"):
+        assert (out / name).is_dir(), name
+    saved = json.loads((out / "stage0.json").read_text())
+    assert saved["recipe"]["version"] == "tiny-v1" and saved["recipe"]["clips"] == 16
+    assert set(saved["times_s"]) >= {"render", "tokenizer", "llm", "clip", "resnet50", "vit_b", "total"}
+    assert not out.with_name(out.name + ".partial").exists()
+
+
+def test_tokenizer_round_trips_rolisp_text(mini_artifacts):
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(mini_artifacts[0] / "tokenizer")
+    text = "there is red car cutting into the ego lane. The location is at [0.465, 0.495, 0.490, 0.614]."
+    ids = tok(text)["input_ids"]
+    assert ids[0] == tok.bos_token_id
+    assert tok.decode(ids, skip_special_tokens=True) == text  # byte-level: exact
+
+
+def test_stage0_is_deterministic(mini_artifacts, tmp_path):
+    out, _ = mini_artifacts
+    again = tmp_path / "tiny-v1"
+    build(again, Stage0Recipe(**MINI), progress=False)
+    from safetensors.torch import load_file
+
+    for name in ("llm", "clip_vision", "resnet50"):
+        a, b = load_file(out / name / "model.safetensors"), load_file(again / name / "model.safetensors")
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.equal(a[k], b[k]), f"{name}:{k} differs between two builds"
+
+
+def test_model_loads_stage0_weights_through_from_pretrained(mini_artifacts):
+    from transformers import CLIPVisionModel
+
+    from hilmd.model import HiLMD
+
+    out, _ = mini_artifacts
+    model = HiLMD(
+        vision={"kind": "clip", "pretrained": str(out / "clip_vision"), "st_adapter_dim": 8, "pool_tokens": 4},
+        spatial={"config": {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}, "dim": 16, "num_heads": 2,
+                 "encoder": "resnet50", "pretrained": str(out / "resnet50"), "num_p_adapters": 2},
+        projection={"type": "linear"},
+        llm={"pretrained": str(out / "llm")},
+        detector={"dim": 16, "num_heads": 2},
+    )
+    ref = dict(CLIPVisionModel.from_pretrained(out / "clip_vision").named_parameters())
+    # the frozen ViT inside the model holds exactly the stage-0 weights
+    found = 0
+    for name, p in model.named_parameters():
+        for key, q in ref.items():
+            if name.endswith("." + key) and p.shape == q.shape and "adapter" not in name:
+                assert torch.equal(p.detach(), q.detach()), name
+                found += 1
+    assert found >= len(ref) - 2  # every ViT tensor (a pooler-free tower) is found in the model
+    assert model.llm.tokenizer.bos_token_id is not None
+
+
+def test_ensure_artifacts_is_cached(mini_artifacts, monkeypatch):
+    out, _ = mini_artifacts
+    calls = []
+    monkeypatch.setattr("hilmd.artifacts.build", lambda *a, **k: calls.append(a))
+    assert ensure_artifacts("tiny", out.parent) == out
+    assert calls == []  # stage0.json present: nothing rebuilt
+    assert ensure_artifacts("smoke", out.parent) is None
