@@ -23,6 +23,8 @@ command:
   - --config
   - configs/hilmd.yaml
   - --config
+  - configs/data/drama.yaml
+  - --config
   - configs/scale/paper.yaml
   - --test_after_fit=true
   - ${args}

@@ -9,6 +9,7 @@ rows:
   - label: first
     cell: {data.init_args.hr_frame: first}
     paper: {bleu4: 52.5, miou: 50.8, avg: 54.0}
+    inconsistent: [avg]  # printed 54.0; (52.5 + 50.8) / 2 = 51.65
   - label: middle
     cell: {data.init_args.hr_frame: middle}
     paper: {bleu4: 55.6, miou: 57.1, avg: 56.4}

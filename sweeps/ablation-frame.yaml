@@ -18,6 +18,8 @@ command:
   - fit
   - --config
   - configs/hilmd.yaml
+  - --config
+  - configs/data/drama.yaml
 
   - --config
   - configs/scale/paper.yaml

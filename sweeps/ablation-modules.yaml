@@ -24,6 +24,8 @@ command:
   - fit
   - --config
   - configs/hilmd.yaml
+  - --config
+  - configs/data/drama.yaml
 
   - --config
   - configs/scale/paper.yaml

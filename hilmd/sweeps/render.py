@@ -72,7 +72,9 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
             "seeds": len(runs),
             "values": {},
         }
-        if r is not None and not r.run:
+        if r is not None and r.delta:
+            entry["status"] = f"difference: {r.delta[0]} minus {r.delta[1]}"
+        elif r is not None and not r.run:
             entry["status"] = "not run (system not built here)"
         elif runs:
             entry["status"] = f"ran ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
@@ -89,6 +91,17 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
             mean, std = mean_std([v for v in ours if v is not None])
             entry["values"][key] = {"paper": paper, "ours": mean, "std": std}
         rows.append(entry)
+    by_label = {e["label"]: e for e in rows}
+    for e in rows:  # difference rows: ours = mean(A) - mean(B), std not propagated
+        r = row_objs.get(e["label"])
+        if r is None or not r.delta:
+            continue
+        a, b = (by_label.get(lbl) for lbl in r.delta)
+        for col in columns:
+            key = col["key"]
+            va = a["values"][key]["ours"] if a else None
+            vb = b["values"][key]["ours"] if b else None
+            e["values"][key]["ours"] = None if va is None or vb is None else va - vb
 
     ordering = []
     for col in columns:
@@ -97,6 +110,7 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
             (_num(e["values"][key]["paper"]), e["values"][key]["ours"])
             for e in rows
             if _num(e["values"][key]["paper"]) is not None and e["values"][key]["ours"] is not None
+            and not (row_objs.get(e["label"]) and row_objs[e["label"]].delta)
         ]
         tau = kendall_tau_b([p for p, _ in pairs], [o for _, o in pairs]) if len(pairs) >= 2 else None
         if tau is None:

@@ -365,6 +365,7 @@ def collect_local(sweep: Sweep, out: Path, scale: str) -> dict[str, list[dict]]:
     for path in sorted(sweep_out.glob("*/cell.json")):
         rec = read_cell(path.parent)
         if rec and rec.get("status") == DONE and rec.get("scale") == scale:
+            rec["_dirname"] = path.parent.name
             records.append(rec)
     seeds = sorted({int(r.get("seed", 0)) for r in records})
     if not seeds:
@@ -374,8 +375,28 @@ def collect_local(sweep: Sweep, out: Path, scale: str) -> dict[str, list[dict]]:
         cell = current.get(rec.get("key"))
         if cell is None or rec.get("metrics") is None:
             continue
-        found.setdefault(cell.label, []).append({**rec["metrics"], "_seed": rec["seed"], "_peak_rss_mib": rec.get("peak_rss_mib"), "_wall_time_s": rec.get("wall_time_s")})
+        found.setdefault(cell.label, []).append({**rec["metrics"], **_cell_extras(rec, path_of(sweep_out, rec))})
     return found
+
+
+def path_of(sweep_out: Path, rec: dict) -> Path:
+    return sweep_out / f"{rec.get('_dirname') or ''}"
+
+
+def _cell_extras(rec: dict, cell_dir: Path) -> dict:
+    """Columns from the cell's own record: seed, cost, trainable parameters (run_info.json)."""
+    extras = {"_seed": rec.get("seed"), "_wall_time_s": rec.get("wall_time_s")}
+    if rec.get("peak_rss_mib") is not None:
+        extras["_peak_rss_mib"] = rec["peak_rss_mib"]
+        extras["_peak_rss_gib"] = rec["peak_rss_mib"] / 1024
+    try:
+        info = json.loads((cell_dir / "run_info.json").read_text())
+        trainable = (info.get("parameters") or {}).get("trainable")
+        if trainable is not None:
+            extras["_trainable_m"] = trainable / 1e6
+    except (OSError, ValueError, AttributeError):
+        pass
+    return extras
 
 
 def failures_local(sweep: Sweep, out: Path, scale: str) -> dict[str, str]:

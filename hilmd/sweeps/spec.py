@@ -154,6 +154,9 @@ class Row:
     note: str | None = None
     x: float | None = None  # a figure's abscissa (``plot: {kind: line}``)
     series: str | None = None  # a figure's curve
+    delta: list[str] | None = None  # a printed difference row: [row A, row B] = A - B
+    typo: str | None = None  # a misprinted label, transcribed as printed
+    inconsistent: list[str] = field(default_factory=list)  # printed numbers that do not add up (e.g. avg)
 
     def matches(self, params: dict[str, Any]) -> bool:
         return self.cell is not None and all(_same(params.get(k), v) for k, v in self.cell.items())
@@ -300,6 +303,9 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
             note=r.get("note"),
             x=r.get("x"),
             series=r.get("series"),
+            delta=r.get("delta"),
+            typo=r.get("typo"),
+            inconsistent=list(r.get("inconsistent") or []),
         )
         for r in paper.get("rows", [])
     ]

@@ -1,0 +1,46 @@
+# The paper's tab:HRES, as printed. Memory and FLOPs are printed once per backbone (multirow) and
+# are repeated here on both of its rows. Ours: peak RSS of the cell's process (CPU memory, not the
+# paper's GPU memory) beside it; FLOPs come from `python -m hilmd.profile`, not from the sweep.
+table: tab:HRES
+caption: "Ablation study on the choice of the high-resolution spatial encoder. Pre-train: ImageNet weights. FLOPs and memory cost are computed for the whole model."
+columns:
+  - {key: pretrain, header: Pretrain, ours: null}
+  - {key: memory_g, header: Memory (G), ours: _peak_rss_gib, decimals: 1}
+  - {key: flops, header: FLOPs, ours: null, decimals: 1}
+  - {key: miou, header: mIoU, decimals: 1}
+rows:
+  - label: ResNet50
+    cell: {config: sweeps/rows/ablation-backbone/resnet50-scratch.yaml}
+    paper: {pretrain: "no", memory_g: 27.5, flops: 157.5, miou: 54.0}
+  - label: ResNet50 pretrained
+    cell: {config: sweeps/rows/ablation-backbone/resnet50-pretrained.yaml}
+    paper: {pretrain: "yes", memory_g: 27.5, flops: 157.5, miou: 55.1}
+  - label: ResNet101
+    cell: {config: sweeps/rows/ablation-backbone/resnet101-scratch.yaml}
+    paper: {pretrain: "no", memory_g: 27.9, flops: 158.6, miou: 54.5}
+  - label: ResNet101 pretrained
+    cell: {config: sweeps/rows/ablation-backbone/resnet101-pretrained.yaml}
+    paper: {pretrain: "yes", memory_g: 27.9, flops: 158.6, miou: 55.9}
+  - label: ViT-B
+    cell: {config: sweeps/rows/ablation-backbone/vit-b-scratch.yaml}
+    paper: {pretrain: "no", memory_g: 29.6, flops: 161.4, miou: 44.7}
+  - label: ViT-B pretrained
+    cell: {config: sweeps/rows/ablation-backbone/vit-b-pretrained.yaml}
+    paper: {pretrain: "yes", memory_g: 29.6, flops: 161.4, miou: 48.9}
+  - label: ViT-L
+    cell: {config: sweeps/rows/ablation-backbone/vit-l-scratch.yaml}
+    paper: {pretrain: "no", memory_g: 31.2, flops: 173.9, miou: 45.8}
+  - label: ViT-L pretrained
+    cell: {config: sweeps/rows/ablation-backbone/vit-l-pretrained.yaml}
+    paper: {pretrain: "yes", memory_g: 31.2, flops: 173.9, miou: 49.1}
+scale_values:
+  smoke:
+    data.init_args.hr_size: {400: 32}
+    model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": null, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": null, "${HILMD_VIT_L_PATH}": null}
+  tiny:
+    data.init_args.hr_size: {400: 96}
+    model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": artifacts/tiny-v1/resnet50, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": artifacts/tiny-v1/vit_b, "${HILMD_VIT_L_PATH}": null}
+notes:
+  - "Pretrain is printed as a cross / check mark; transcribed as no / yes."
+  - "The text chooses 'ResNet50 as the backbone for efficiency', while Section 4.1 describes the default HRS encoder as a modified ResNet (7x7 stem, 64-128-256-512); this sweep covers the printed rows only."
+  - "Tiny scale: stage 0 (hilmd.artifacts, artifacts/tiny-v1) pretrains ResNet-50- and ViT-B-shaped substitutes only, so the ResNet101 / ViT-L pretrained rows run from random init there (= their scratch rows). Smoke: every row is random init."

@@ -1,0 +1,32 @@
+# The paper's tab:generator, as printed.
+table: tab:generator
+caption: "Effect of different caption generators. Default: Vicuna-7B."
+columns:
+  - {key: bleu4, header: B4, decimals: 1}
+  - {key: miou, header: mIoU, decimals: 1}
+rows:
+  - label: OPT-1.3B
+    group: LLM
+    cell: {config: sweeps/rows/ablation-generator/opt-1.3b.yaml}
+    paper: {bleu4: 54.8, miou: 58.3}
+  - label: Vicuna-7B
+    group: LLM
+    cell: {config: sweeps/rows/ablation-generator/vicuna-7b.yaml}
+    paper: {bleu4: 56.3, miou: 60.5}
+    note: default (grey row)
+  - label: ADAPT
+    group: Decoder
+    cell: {config: sweeps/rows/ablation-generator/text-decoder.yaml}
+    paper: {bleu4: 52.6, miou: 54.9}
+    note: "our `llm.kind: text_decoder` (transformer decoder from scratch)"
+  - label: DRAMA
+    group: Decoder
+    run: false
+    paper: {bleu4: 51.3, miou: 53.8}
+    note: "DRAMA's own (LSTM) decoder is not built; the one from-scratch decoder stands in the ADAPT row"
+scale_values:
+  smoke: {model.init_args.llm.pretrained: {"${HILMD_OPT_PATH}": null}, model.init_args.llm.tokenizer: {"${HILMD_OPT_PATH}": null}}
+  tiny: {model.init_args.llm.pretrained: {"${HILMD_OPT_PATH}": null}, model.init_args.llm.tokenizer: {"${HILMD_OPT_PATH}": null}}
+notes:
+  - "The text: Vicuna-7B beats ADAPT / DRAMA by 3.7 / 5.0 B4 and OPT-1.3B by 1.5 B4 / 2.2 mIoU, consistent with the table."
+  - "At smoke / tiny scale both LLM rows use the scale's one tiny LLM; only the LLM-vs-decoder contrast is tested there."

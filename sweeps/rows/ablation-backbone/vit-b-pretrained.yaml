@@ -1,0 +1,4 @@
+# HRES = vit_b, ImageNet pre-trained weights from a local path (paper scale: a local directory in $HILMD_VIT_B_PATH;
+# smoke / tiny: the paper file's scale_values, the stage-0 substitute or null).
+model.init_args.spatial.encoder: vit_b
+model.init_args.spatial.pretrained: ${HILMD_VIT_B_PATH}

@@ -1,0 +1,4 @@
+# Baseline at 672^2: MiniGPT-4 with ST-Adapters, no spatial stream, the whole video at 672^2.
+model.init_args.vision.st_adapter: true
+model.init_args.spatial.enabled: false
+data.init_args.video_size: 672

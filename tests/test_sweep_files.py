@@ -1,0 +1,300 @@
+"""Every sweep file: a valid W&B sweep config, its rows and the paper's numbers, its config keys."""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hilmd.sweeps.spec import (
+    ROW_PARAM,
+    is_row_file,
+    load_row_file,
+    load_sweep,
+    paper_file,
+    structural_violations,
+    sweep_files,
+    wandb_violations,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEPS = sweep_files(ROOT / "sweeps")
+IDS = [p.stem for p in SWEEPS]
+PAPER = ROOT.parent / "shared" / "paper" / "000_f528695d2cb81440.txt"
+
+EXPECTED = {
+    "sota", "ablation-modules", "ablation-generator", "versatility", "ablation-frame", "ablation-num-frames",
+    "ablation-joint", "ablation-backbone", "ablation-scales", "ablation-adapters", "ablation-alpha",
+    "ablation-detector", "ablation-training", "ablation-position", "shikra-rd", "open-loop", "resolution",
+}
+
+
+def _raw(path: Path) -> dict:
+    return yaml.safe_load(path.read_text())
+
+
+def test_every_table_of_the_paper_has_a_sweep_file():
+    assert {p.stem for p in SWEEPS} == EXPECTED
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_sweep_file_is_a_wandb_grid_sweep(path):
+    cfg = _raw(path)
+    assert structural_violations(cfg) == []
+    assert cfg["name"] == path.stem
+    for name in cfg["parameters"]:
+        assert name == ROW_PARAM or name.startswith(("model.init_args.", "data.init_args.", "trainer.")), name
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_sweep_file_passes_wandbs_own_validation(path):
+    violations = wandb_violations(_raw(path))
+    if violations is None:
+        pytest.skip("wandb's sweep-config validation needs the wandb[sweeps] extra (packages `sweeps`, `jsonschema`), not installed")
+    assert violations == []
+
+
+@pytest.mark.parametrize(
+    "mutate, expect",
+    [
+        (lambda c: c.update(paper={"rows": []}), "additional top-level"),
+        (lambda c: c.update(method="random"), "method must be grid"),
+        (lambda c: c.pop("parameters"), "'parameters' is a required property"),
+        (lambda c: c["parameters"].update({"bad key!": {"values": [1]}}), "does not match"),
+        (lambda c: c["parameters"].update({"model.init_args.x": {"values": []}}), "non-empty list"),
+        (lambda c: c["parameters"].update({"model.init_args.x": {"min": 0, "max": 1}}), "exactly 'value' or 'values'"),
+        (lambda c: c.update(command=c["command"][:-1]), "${args}"),
+        (lambda c: c.update(metric={"goal": "maximize"}), "metric must be"),
+    ],
+)
+def test_structural_validation_rejects_broken_configs(mutate, expect):
+    cfg = copy.deepcopy(_raw(ROOT / "sweeps" / "ablation-adapters.yaml"))
+    mutate(cfg)
+    problems = structural_violations(cfg)
+    assert any(expect in p for p in problems), problems
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_rows_and_grid_match_one_to_one(path):
+    sweep = load_sweep(path)
+    assert paper_file(path).is_file()
+    labels = [r.label for r in sweep.rows]
+    assert len(labels) == len(set(labels)), "duplicate row labels"
+    grid = sweep.grid()
+    hit = {r.label: 0 for r in sweep.rows}
+    for point in grid:
+        row = sweep.row_for(point)  # raises when a point matches several rows
+        assert row is not None, f"grid point {point} is no row of the paper"
+        hit[row.label] += 1
+    for r in sweep.rows:
+        if r.run:
+            assert hit[r.label] == 1, f"row {r.label!r} matches {hit[r.label]} grid points"
+        else:
+            assert hit[r.label] == 0 and r.cell is None
+        if r.delta:
+            assert all(lbl in labels for lbl in r.delta)
+    cols = [c["key"] for c in sweep.columns]
+    assert cols and len(cols) == len(set(cols))
+    for r in sweep.rows:
+        assert set(r.paper) - {"oom"} <= set(cols), f"{r.label}: paper values outside the columns"
+
+
+def _documented_keys() -> set[str]:
+    """Config keys named in docs/architecture.md's tables (model.init_args.* and data.init_args.*)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    keys: set[str] = set()
+    section = None
+    for line in text.splitlines():
+        if "under `model.init_args.`" in line:
+            section = "model.init_args."
+        elif "under `data.init_args.`" in line:
+            section = "data.init_args."
+        elif section and line.startswith("|") and "---" not in line:
+            first = line.split("|")[1]
+            keys.update(section + k for k in re.findall(r"`([a-z_.]+)`", first))
+        elif section and not line.strip():
+            section = None if keys else section
+    return keys
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_every_override_key_is_a_documented_axis(path):
+    documented = _documented_keys()
+    assert "model.init_args.spatial.num_p_adapters" in documented and "data.init_args.hr_frame" in documented
+    sweep = load_sweep(path)
+    for cell in sweep.cells("paper", [0]):
+        for key in cell.overrides:
+            assert key in documented, f"{path.name}: {key} is not in docs/architecture.md"
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_row_files_are_flat_dotted_and_exist(path):
+    for value in _raw(path)["parameters"].get(ROW_PARAM, {}).get("values", []):
+        if is_row_file(value):
+            data = load_row_file(ROOT / value)
+            assert data, f"{value} is empty"
+        else:
+            assert value.startswith("configs/base/"), value
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_referenced_configs_exist(path):
+    overlays = [ROOT / "configs" / "scale" / f"{s}.yaml" for s in ("smoke", "tiny", "paper")]
+    if not (ROOT / "configs" / "hilmd.yaml").is_file() or not all(o.is_file() for o in overlays):
+        pytest.skip("configs/hilmd.yaml or the scale overlays configs/scale/*.yaml are not written yet")
+    sweep = load_sweep(path)
+    _skip_unbuilt_data(sweep)
+    files = set(sweep.base_configs) | {f"configs/scale/{s}.yaml" for s in ("smoke", "tiny", "paper")}
+    files |= {v for v in _raw(path)["parameters"].get(ROW_PARAM, {}).get("values", [])}
+    missing = sorted(f for f in files if not (ROOT / f).is_file())
+    assert not missing, f"missing config files: {missing}"
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_paper_numbers_are_self_consistent(path):
+    """AVG = (B4 + mIoU) / 2 and printed differences = row A - row B, except at the known misprints."""
+    sweep = load_sweep(path)
+    by_label = {r.label: r for r in sweep.rows}
+    for r in sweep.rows:
+        p = r.paper
+        if r.delta:
+            a, b = (by_label[lbl].paper for lbl in r.delta)
+            for k, v in p.items():
+                assert v == pytest.approx(a[k] - b[k], abs=0.051), (r.label, k)
+        elif {"avg", "bleu4", "miou"} <= set(p):
+            consistent = abs(p["avg"] - (p["bleu4"] + p["miou"]) / 2) <= 0.051
+            marked = "avg" in r.inconsistent
+            assert consistent != marked, f"{r.label}: AVG {p['avg']} vs B4/mIoU {p['bleu4']}/{p['miou']} (marked inconsistent: {marked})"
+
+
+def _latex_block(text: str, label: str) -> str:
+    """The LaTeX of the table (or figure) holding ``\\label{label}``."""
+    i = text.index(f"\\label{{{label}}}")
+    start = max(text.rfind("\\begin{table", 0, i), text.rfind("\\begin{figure", 0, i))
+    return text[start:i]
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_paper_numbers_match_the_papers_source(path):
+    if not PAPER.is_file():
+        pytest.skip(f"{PAPER} not present")
+    text = PAPER.read_text()
+    sweep = load_sweep(path)
+    label = sweep.paper["table"]
+    block = _latex_block(text, label)
+    if label == "fig:compare":  # a figure: its numbers are in the text
+        start = text.index("Performance comparison of the baseline and ours across different resolution")
+        block = text[start : start + 3000]
+    decimals = {c["key"]: int(c.get("decimals", 1)) for c in sweep.columns}
+    checked = 0
+    for r in sweep.rows:
+        for key, value in r.paper.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                continue
+            printed = f"{value:.{decimals[key]}f}"
+            assert re.search(rf"(?<![\d.]){re.escape(printed)}(?![\d])", block), f"{label} {r.label} {key}: {printed} not in the paper's table"
+            checked += 1
+    assert checked > 0
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
+    from hilmd.sweeps.render import render
+
+    sweep = load_sweep(path)
+    table = render(sweep, {}, "tiny", tmp_path)
+    md = (tmp_path / "table.md").read_text()
+    csv_text = (tmp_path / "table.csv").read_text()
+    assert (tmp_path / "table.png").stat().st_size > 1000
+    for c in sweep.columns:
+        assert f"{c.get('header', c['key'])} paper" in md and f"{c['key']}_paper" in csv_text.splitlines()[0]
+    lines = {row["label"]: next(ln for ln in md.splitlines() if ln.startswith("| ") and f" {row['label']} |" in ln) for row in table["rows"]}
+    for r in sweep.rows:
+        for key, value in r.paper.items():
+            if key == "oom":
+                continue
+            d = int(next(c for c in sweep.columns if c["key"] == key).get("decimals", 1))
+            shown = f"{value:.{d}f}" if isinstance(value, (int, float)) else str(value)
+            assert f" {shown} |" in lines[r.label], (r.label, key, shown)
+        if not r.run and not r.delta:
+            assert "not run" in lines[r.label]
+
+
+def _model_importable() -> str | None:
+    for mod in ("hilmd.model", "hilmd.data", "hilmd.cli"):
+        try:
+            if importlib.util.find_spec(mod) is None:
+                return f"{mod} is not written yet"
+        except ImportError as err:
+            return f"{mod} does not import: {err}"
+    if not (ROOT / "configs" / "hilmd.yaml").is_file():
+        return "configs/hilmd.yaml is not written yet"
+    return None
+
+
+# data configs these sweeps name -> the DataModule module they need (hilmd.data is lazy)
+DATA_MODULES = {"configs/data/shikra_rd.yaml": "hilmd.data.shikra", "configs/data/trajectory_qa.yaml": "hilmd.data.trajectory"}
+
+
+def _skip_unbuilt_data(sweep) -> None:
+    """Skip (with the reason) a sweep whose DataModule does not exist yet; fail once it does."""
+    for cfg in sweep.base_configs:
+        module = DATA_MODULES.get(cfg)
+        if module and not (ROOT / cfg).is_file() and importlib.util.find_spec(module) is None:
+            pytest.skip(f"{module} and {cfg} are not written yet (data engineer)")
+
+
+@pytest.fixture(scope="module")
+def cli_parser():
+    """The real LightningCLI parser of ``hilmd.cli`` (built once; nothing is instantiated)."""
+    reason = _model_importable()
+    if reason:
+        pytest.skip(reason)
+    from hilmd.cli import HiLMDCLI
+
+    class _Stop(Exception):
+        pass
+
+    holder = {}
+
+    class _Capture(HiLMDCLI):
+        def parse_arguments(self, parser, args):
+            holder["parser"] = parser
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        _Capture(args=["fit"], run=True)
+    return holder["parser"]
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_every_cell_resolves_against_the_config_schema(path, cli_parser, tmp_path, monkeypatch):
+    """Each cell's arguments parse with the real LightningCLI parser at smoke scale: every key exists
+    in the model / data / trainer schema and every value has its type. (Building each cell's model
+    and running one cell per file for a few steps is the lead's end-to-end check.)"""
+    import contextlib
+    import io
+
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    monkeypatch.chdir(ROOT)
+    sweep = load_sweep(path)
+    _skip_unbuilt_data(sweep)
+    for cell in sweep.cells("smoke", [0]):
+        args = cell.cli_args("configs/scale/smoke.yaml") + [f"--run_dir={tmp_path / cell.dirname}", "--seed_everything=0"]
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                cfg = cli_parser.parse_args(args)
+        except SystemExit:
+            tail = "\n".join(err.getvalue().strip().splitlines()[-3:])
+            pytest.fail(f"{path.name} {cell.label}: {tail}\nargs: {args}")
+        for key, value in cell.overrides.items():
+            got = cfg["fit"]
+            for part in key.split("."):
+                got = got[part]
+            assert got == value or str(got) == str(value), (path.name, cell.label, key, got, value)
