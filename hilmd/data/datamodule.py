@@ -149,6 +149,9 @@ class _ClipDataModule(L.LightningDataModule):
     def load_split(self, split: str, skipped: Skipped) -> list[dict]:
         raise NotImplementedError
 
+    def make_dataset(self, samples: list[dict]) -> Dataset:
+        return ClipDataset(samples, self.loader, self.on_bad_sample, self.prompt)
+
     # -- Lightning ------------------------------------------------------------------------------
     def setup(self, stage: str | None = None) -> None:
         if self.text_processor is None:
@@ -164,7 +167,7 @@ class _ClipDataModule(L.LightningDataModule):
             lim = self.limits.get(split)
             if lim is not None:
                 samples = samples[: int(lim)]
-            self.datasets[split] = ClipDataset(samples, self.loader, self.on_bad_sample, self.prompt)
+            self.datasets[split] = self.make_dataset(samples)
             self.skipped[split] = sk
             if sk.total():
                 print(f"[{type(self).__name__}] {sk.report(split)}", file=sys.stderr)
