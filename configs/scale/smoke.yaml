@@ -33,6 +33,8 @@ model:
       num_bins: 32
     generation:
       max_new_tokens: 8
+    evaluation:
+      metrics: [bleu, rouge_l, cider, iou]  # METEOR's Java start-up (~9 s) is left to real scales
 data:
   class_path: hilmd.data.DramaRolispDataModule
   init_args:

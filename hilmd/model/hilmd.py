@@ -50,6 +50,7 @@ from .p_adapter import PAdapter, p_adapter_blocks
 from .projection import LinearProjection, QFormerProjection, build_qformer
 from .settings import (
     DetectorSettings,
+    EvaluationSettings,
     GenerationSettings,
     LLMSettings,
     LossSettings,
@@ -98,18 +99,19 @@ class HiLMD(L.LightningModule):
         optim: OptimSettings = OptimSettings(),  # noqa: B008
         generation: GenerationSettings = GenerationSettings(),  # noqa: B008
         prompt: PromptSettings = PromptSettings(),  # noqa: B008
+        evaluation: EvaluationSettings = EvaluationSettings(),  # noqa: B008
     ):
         super().__init__()
         vision, spatial = _as(VisionSettings, vision), _as(SpatialSettings, spatial)
         projection, llm = _as(ProjectionSettings, projection), _as(LLMSettings, llm)
         detector, loss = _as(DetectorSettings, detector), _as(LossSettings, loss)
         optim, generation = _as(OptimSettings, optim), _as(GenerationSettings, generation)
-        prompt = _as(PromptSettings, prompt)
+        prompt, evaluation = _as(PromptSettings, prompt), _as(EvaluationSettings, evaluation)
         self.save_hyperparameters({k: asdict(v) for k, v in dict(
             vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector, loss=loss,
-            optim=optim, generation=generation, prompt=prompt).items()})
+            optim=optim, generation=generation, prompt=prompt, evaluation=evaluation).items()})
         self.settings = dict(vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector,
-                             loss=loss, optim=optim, generation=generation, prompt=prompt)
+                             loss=loss, optim=optim, generation=generation, prompt=prompt, evaluation=evaluation)
         if detector.type not in DETECTORS:
             raise ValueError(f"detector.type must be one of {DETECTORS}, got {detector.type!r}")
         if detector.token not in ("answer_end", "prompt_end"):
@@ -512,10 +514,11 @@ class HiLMD(L.LightningModule):
     def _compute_and_write(self, stage: str, preds: list[dict], anns: list[dict]) -> dict:
         from hilmd.evaluation import compute_metrics
 
-        size_bins = (0.001024, 0.009216)
+        ev = self.settings["evaluation"]
+        size_bins = tuple(float(v) for v in ev.size_bins)
         n_missing = sum(1 for p, a in zip(preds, anns) if "boxes" in a and p["boxes"] is None)
         scored = [p if p["boxes"] is not None else {**p, "boxes": [0.0, 0.0, 0.0, 0.0]} for p in preds]
-        metrics = dict(compute_metrics(anns, scored, size_bins=size_bins))
+        metrics = dict(compute_metrics(anns, scored, metrics=ev.metrics, size_bins=size_bins))
         g = self.settings["generation"]
         metrics.setdefault("n_missing", n_missing)
         metrics["size_bins"] = list(size_bins)

@@ -105,3 +105,9 @@ class PromptSettings:
     text: str = DEFAULT_PROMPT
     template: str = DEFAULT_TEMPLATE
     max_answer_tokens: int | None = None
+
+
+@dataclass
+class EvaluationSettings:
+    metrics: list[str] | None = None            # null: bleu, meteor, rouge_l, cider, iou (hilmd.evaluation)
+    size_bins: tuple[float, float] = (0.001024, 0.009216)  # normalized-area thresholds small | medium | large
