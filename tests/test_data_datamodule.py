@@ -2,6 +2,7 @@
 
 import json
 import threading
+from pathlib import Path
 
 import pytest
 import torch
@@ -139,3 +140,19 @@ def test_two_preparers_at_once(tmp_path, capsys):
     assert len(json.loads((tmp_path / "raw" / "integrated_output_v2.json").read_text())) == 4
     assert (tmp_path / "raw" / "rolisp" / "test.json").is_file()
     assert not [p for p in tmp_path.rglob("*") if ".tmp-" in p.name]
+
+
+def test_data_configs_name_real_arguments():
+    import importlib
+    import inspect
+
+    import yaml
+
+    cfgs = sorted((Path(__file__).resolve().parents[1] / "configs" / "data").glob("*.yaml"))
+    assert {p.stem for p in cfgs} >= {"synthetic_smoke", "synthetic_tiny", "drama", "shikra_rd", "trajectory"}
+    for p in cfgs:
+        d = yaml.safe_load(p.read_text())["data"]
+        mod, name = d["class_path"].rsplit(".", 1)
+        cls = getattr(importlib.import_module(mod), name)
+        params = set(inspect.signature(cls.__init__).parameters)
+        assert set(d["init_args"]) <= params, (p.name, set(d["init_args"]) - params)
