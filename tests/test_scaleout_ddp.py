@@ -1,0 +1,82 @@
+"""Scale-out: the global batch -> accumulation rule, and 2-process DDP (gloo, CPU) == 1 process."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from hilmd.scaleout import accumulation_steps
+
+RUNNER = Path(__file__).with_name("scaleout_run.py")
+
+
+def test_accumulation_from_global_batch():
+    assert accumulation_steps(64, 8, 8) == 1
+    assert accumulation_steps(64, 4, 8) == 2
+    assert accumulation_steps(64, 8, 1) == 8
+    assert accumulation_steps(64, 2, 2) == 16
+    with pytest.raises(ValueError, match="not divisible.*3 device"):
+        accumulation_steps(64, 8, 3)
+    with pytest.raises(ValueError, match="positive"):
+        accumulation_steps(64, 0, 1)
+
+
+def is_param(key: str) -> bool:
+    return not any(s in key for s in ("running_mean", "running_var", "num_batches_tracked"))
+
+
+def launch(out: Path, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(RUNNER), "--out", str(out), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 240) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out[-3000:]
+    return out
+
+
+def step_losses(out: Path) -> dict[int, float]:
+    """Mean loss over every micro-batch (all ranks) that went into each optimizer step."""
+    rows = [r for f in sorted(out.glob("rank*_losses.json")) for r in json.loads(f.read_text())]
+    acc = json.loads((out / "accumulate.json").read_text())["accumulate"]
+    by_step: dict[int, list[float]] = {}
+    for r in rows:
+        by_step.setdefault(r["batch_idx"] // acc, []).append(r["loss"])
+    return {k: sum(v) / len(v) for k, v in sorted(by_step.items())}
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_equal_one_process(tmp_path):
+    """Global batch 4: 1 process x batch 2 x accumulate 2 == 2 processes (gloo) x batch 2 x accumulate 1."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    common = ["--global-batch", "4", "--batch-size", "2", "--samples", "8", "--max-steps", "2"]
+    procs = [launch(one, "--devices", "1", "--mirror-ranks", "2", *common), launch(two, "--devices", "2", *common)]
+    for p in procs:
+        finish(p)
+    assert json.loads((one / "accumulate.json").read_text()) == {"accumulate": 2, "world_size": 1}
+    assert json.loads((two / "accumulate.json").read_text()) == {"accumulate": 1, "world_size": 2}
+    # the same samples, micro-batch by micro-batch
+    ids_one = [r["ids"] for r in json.loads((one / "rank0_losses.json").read_text())]
+    ids_two = [r["ids"] for f in ("rank0_losses.json", "rank1_losses.json")
+               for r in json.loads((two / f).read_text())]
+    assert sorted(map(tuple, ids_one)) == sorted(map(tuple, ids_two))
+    # the same loss at both optimizer steps (the second one after the first update)
+    l1, l2 = step_losses(one), step_losses(two)
+    assert list(l1) == list(l2) == [0, 1]
+    for k in l1:
+        assert l1[k] == pytest.approx(l2[k], rel=1e-5, abs=1e-6)
+    # the same weights: the difference is tiny against what training moved. (Not elementwise: AdamW
+    # divides by sqrt(v), so float round-off in a near-zero gradient -- all-reduce vs accumulation
+    # sum in another order -- becomes an lr-sized difference in a handful of entries.)
+    init = torch.load(one / "init.pt", weights_only=True)
+    w1, w2 = (torch.load(d / "final.pt", weights_only=True) for d in (one, two))
+    keys = [k for k in w1 if is_param(k)]
+    norm = lambda ts: sum((t.double() ** 2).sum() for t in ts).sqrt().item()  # noqa: E731
+    moved = norm(w1[k] - init[k] for k in keys)
+    diff = norm(w1[k] - w2[k] for k in keys)
+    assert moved > 0.1, moved
+    assert diff < 1e-2 * moved, (diff, moved)
