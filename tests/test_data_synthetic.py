@@ -12,6 +12,7 @@ from hilmd.data.drama import DEFAULT_SUGGESTIONS, build_rolisp
 from hilmd.data.synthetic import GenConfig, _iou, generate
 
 CFG = dict(width=256, height=160, frames=6)
+SYN = dict(clips=60, seed=7, invalid_fraction=0.12)
 
 
 def _hashes(root: Path) -> dict:
@@ -22,7 +23,7 @@ def _hashes(root: Path) -> dict:
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth") / "raw"
-    info = generate(root, GenConfig(clips=60, seed=7, **CFG), progress=False)
+    info = generate(root, GenConfig(**SYN, **CFG), progress=False)
     lines = [json.loads(x) for x in (root / "synthetic_scenes.jsonl").read_text().splitlines()]
     return root, info, lines
 
@@ -147,6 +148,10 @@ def test_through_the_builder(synth, tmp_path):
     root, info, lines = synth
     rep = build_rolisp(root, tmp_path / "rolisp", progress=False, log=None)
     assert sum(rep["dropped"].values()) == info["invalid"]
+    kinds = [x["invalid"] for x in lines]
+    assert rep["dropped"]["risk_no"] == kinds.count("risk_no")
+    assert rep["dropped"]["empty_geometry"] == kinds.count("no_geometry")
+    assert rep["dropped"]["missing_keyframe"] == kinds.count("missing_keyframe")
     assert rep["kept"] == 60 - info["invalid"]
     anns = json.loads((tmp_path / "rolisp" / "train.json").read_text())["annotations"]
     by_id = {x["image_id"]: x for x in lines}

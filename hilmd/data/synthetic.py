@@ -754,8 +754,9 @@ def make_clip(cfg: GenConfig, i: int):
                         "Suggestions (to the ego car)": "N/A"})
         elif invalid == "caption_na":
             rec["Caption"] = "N/A"
-        else:
+        elif invalid == "no_geometry":
             rec["geometry"] = []
+        # missing_keyframe: the record is complete, its files are not written
     ego_past = to_ego_frame(poses[: cfg.frames], poses[cfg.frames - 1])
     ego_future = to_ego_frame(poses[cfg.frames:], poses[cfg.frames - 1])
     agents = []
