@@ -1,0 +1,117 @@
+"""Kendall's tau-b against hand-computed values, mean ± std, difference rows, tables from a (fake) W&B sweep."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from hilmd.sweeps.render import build_table, our_value
+from hilmd.sweeps.spec import load_sweep, sweep_files
+from hilmd.sweeps.stats import kendall_tau_b, mean_std
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(
+    "x, y, expected",
+    [
+        ([1, 2, 3, 4], [10, 20, 30, 40], 1.0),
+        ([1, 2, 3, 4], [4, 3, 2, 1], -1.0),
+        # pairs (0,1) c, (0,2) c, (1,2) d: (2 - 1) / 3
+        ([1, 2, 3], [1, 3, 2], 1 / 3),
+        # 6 pairs, 4 concordant, 2 tied (one in x, one in y): n1 = n2 = 1 -> 4 / sqrt(5 * 5)
+        ([1, 2, 2, 3], [1, 2, 3, 3], 0.8),
+        # (0,1) tie in x, (0,2) tie in y, (1,2) discordant: -1 / sqrt((3-1)(3-1))
+        ([1, 1, 2], [1, 2, 1], -0.5),
+        # 55.4 55.6 56.3 56.2 (tab:numberofim B4) vs 1 2 3 4: 5 c, 1 d -> 4/6
+        ([55.4, 55.6, 56.3, 56.2], [1, 2, 3, 4], 2 / 3),
+    ],
+)
+def test_kendall_tau_b_by_hand(x, y, expected):
+    assert kendall_tau_b(x, y) == pytest.approx(expected)
+    assert kendall_tau_b(y, x) == pytest.approx(expected)  # symmetric
+
+
+def test_kendall_tau_b_undefined_and_errors():
+    assert kendall_tau_b([1], [2]) is None
+    assert kendall_tau_b([1, 1, 1], [1, 2, 3]) is None  # one side constant
+    with pytest.raises(ValueError):
+        kendall_tau_b([1, 2], [1])
+
+
+def test_mean_std_sample():
+    m, s = mean_std([53.0, 53.5])
+    assert m == 53.25 and s == pytest.approx(math.sqrt(0.125))
+    assert mean_std([4.0]) == (4.0, None)
+    assert mean_std([]) == (None, None)
+
+
+def test_avg_is_derived_as_the_paper_defines_it():
+    assert our_value({"bleu4": 50.0, "miou": 60.0}, "avg") == 55.0
+    assert our_value({"bleu4": 50.0}, "avg") is None
+    assert our_value({"avg": 1.0, "bleu4": 50.0, "miou": 60.0}, "avg") == 1.0
+    assert our_value({"miou": float("nan")}, "miou") is None
+
+
+def test_difference_rows_and_ordering():
+    sweep = load_sweep(ROOT / "sweeps" / "versatility.yaml")
+    results = {
+        "BLIP-2": [{"bleu4": 40.0, "miou": 30.0}],
+        "BLIP-2 + SPS": [{"bleu4": 44.0, "miou": 45.0}],
+        "Video-LLaMA": [{"bleu4": 47.0, "miou": 28.0}],
+        "Video-LLaMA + SPS": [{"bleu4": 48.0, "miou": 46.0}],
+    }
+    table = build_table(sweep, results, "tiny")
+    rows = {r["label"]: r for r in table["rows"]}
+    assert rows["BLIP-2 above"]["values"]["miou"]["ours"] == pytest.approx(15.0)
+    assert rows["Video-LLaMA above"]["values"]["bleu4"]["ours"] == pytest.approx(1.0)
+    assert rows["BLIP-2 above"]["values"]["miou"]["paper"] == 13.5
+    tau = {o["key"]: o for o in table["ordering"]}
+    # mIoU paper 46.3 59.8 42.8 59.3 vs ours 30 45 28 46: 5 concordant, 1 discordant (the two +SPS rows)
+    assert tau["miou"]["n"] == 4 and tau["miou"]["tau_b"] == pytest.approx(4 / 6)
+
+
+class _FakeApi:
+    def __init__(self, runs):
+        self._runs = runs
+        self.asked = None
+
+    def sweep(self, path):
+        self.asked = path
+        return SimpleNamespace(runs=self._runs)
+
+
+def _run(n, seed, b4, miou, state="finished"):
+    return SimpleNamespace(
+        name=f"run-{n}-{seed}", state=state,
+        config={"model.init_args.vision.st_adapter": False, "model.init_args.spatial.num_p_adapters": n, "seed_everything": seed},
+        summary={"test/bleu4": b4, "test/miou": miou, "train/loss": 1.0, "_step": 10},
+    )
+
+
+def test_table_from_a_wandb_sweep(tmp_path):
+    from hilmd.sweep import main
+
+    api = _FakeApi([_run(1, 0, 40.0, 30.0), _run(1, 1, 42.0, 32.0), _run(3, 0, 45.0, 50.0), _run(4, 0, 99.0, 99.0, state="crashed"),
+                    SimpleNamespace(name="nested", state="finished",
+                                    config={"model": {"init_args": {"spatial": {"num_p_adapters": 2}, "vision": {"st_adapter": False}}}},
+                                    summary={"test/bleu4": 43.0, "test/miou": 40.0})])
+    rc = main(["table", str(ROOT / "sweeps" / "ablation-adapters.yaml"), "--out", str(tmp_path), "--from-wandb", "me/hilmd/abc123"], wandb_api=api)
+    assert rc == 0 and api.asked == "me/hilmd/abc123"
+    md = (tmp_path / "ablation-adapters" / "table.md").read_text()
+    assert "| 1 | 55.4 | 41.0 ± 1.4 | 52.6 | 31.0 ± 1.4 |" in md
+    assert "| 2 | 55.6 | 43.0 | 57.1 | 40.0 |" in md  # nested config keys are found too
+    assert "| 4 | 56.2 | – |" in md  # the crashed run does not count
+    assert "source: wandb:me/hilmd/abc123" in md
+
+
+def test_every_sweep_has_a_make_target():
+    mk = (ROOT / "mk" / "sweeps.mk").read_text()
+    for path in sweep_files(ROOT / "sweeps"):
+        target = "figure-resolution" if path.stem == "resolution" else f"table-{path.stem}"
+        assert f"\n{target}: install ## " in mk, target
+    for target in ("tables", "tune", "tune-workers"):
+        assert f"\n{target}: install ## " in mk, target
