@@ -66,6 +66,9 @@ class Record(Callback):
         path = self.out / f"rank{trainer.global_rank}_losses.json"
         old = json.loads(path.read_text()) if path.exists() else []
         path.write_text(json.dumps(old + [self.rows[-1]]))
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        # after optimizer step ``die`` and its checkpoint, in the middle of the next micro-batches
         if self.die is not None and trainer.global_step >= self.die:
             os._exit(3)   # a hard kill: no teardown, no final checkpoint
 
@@ -85,11 +88,13 @@ def main():
                    help="1 process: order the samples as R DDP ranks would see them, micro-batch by micro-batch")
     p.add_argument("--shuffle", action="store_true")
     p.add_argument("--lr", type=float, default=1e-2)
+    p.add_argument("--p-adapters", type=int, default=2, help="a different value gives another model config")
     a = p.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
     torch.use_deterministic_algorithms(True)
-    model = tiny_model(seed=0, optim={"lr_mllm": a.lr, "lr_spatial": a.lr, "scheduler": "constant"})
+    model = tiny_model(seed=0, optim={"lr_mllm": a.lr, "lr_spatial": a.lr, "scheduler": "constant"},
+                       spatial={"num_p_adapters": a.p_adapters})
     if a.resume is None:
         torch.save({k: v.detach().clone() for k, v in model.state_dict().items()}, a.out / "init.pt")
     v = model.settings["vision"]
