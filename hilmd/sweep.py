@@ -37,7 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--only", nargs="+", metavar="ROW", help="only these rows (label or its slug)")
     r.add_argument("--dry-run", action="store_true", help="print the cells and their commands")
     r.add_argument("--timeout", type=float, default=None, help="seconds a cell may run")
-    r.add_argument("--cli", default=None, help="command prefix instead of `python -m hilmd.cli` (also $HILMD_SWEEP_CLI)")
+    r.add_argument(
+        "--cli", default=None, help="command prefix instead of `python -m hilmd.cli` (also $HILMD_SWEEP_CLI)"
+    )
     r.add_argument("--no-artifacts", action="store_true", help="do not call the stage-0 hook")
 
     t = sub.add_parser("table", help="render the table without running")
@@ -75,20 +77,29 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
         if args.dry_run:
             return 0
         results = collect_local(sweep, args.out, args.scale)
-        render_mod.render(sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale))
+        render_mod.render(
+            sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale)
+        )
         print(f"[sweep] table: {args.out / sweep.name / 'table.md'}")
         if run.failed:
-            print(f"[sweep] {len(run.failed)} cell(s) failed: {', '.join(r.cell.dirname for r in run.failed)}", file=sys.stderr)
+            print(
+                f"[sweep] {len(run.failed)} cell(s) failed: {', '.join(r.cell.dirname for r in run.failed)}",
+                file=sys.stderr,
+            )
             return 1
         return 0
     if args.from_wandb:
         from hilmd.sweeps.wandb_source import collect_wandb
 
         results = collect_wandb(sweep, args.from_wandb, api=wandb_api)
-        render_mod.render(sweep, results, args.scale, args.out / sweep.name, source=f"wandb:{args.from_wandb}")
+        render_mod.render(
+            sweep, results, args.scale, args.out / sweep.name, source=f"wandb:{args.from_wandb}"
+        )
     else:
         results = collect_local(sweep, args.out, args.scale)
-        render_mod.render(sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale))
+        render_mod.render(
+            sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale)
+        )
     print(f"[sweep] table: {args.out / sweep.name / 'table.md'}")
     return 0
 

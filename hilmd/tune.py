@@ -43,8 +43,9 @@ import math
 import os
 import sys
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import yaml
 
@@ -73,7 +74,9 @@ def load_space(path: str | Path) -> dict:
 
 def suggest(trial, space: dict) -> dict[str, float]:
     return {
-        key: trial.suggest_float(key, float(spec["low"]), float(spec["high"]), log=bool(spec.get("log", False)))
+        key: trial.suggest_float(
+            key, float(spec["low"]), float(spec["high"]), log=bool(spec.get("log", False))
+        )
         for key, spec in space["params"].items()
     }
 
@@ -105,7 +108,7 @@ def make_storage(url: str | None, out: Path, study_name: str):
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(path)))
     if url.startswith("sqlite:///"):
-        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+        Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
         # several processes on one SQLite file: wait for the lock instead of failing at once
         return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
     return optuna.storages.RDBStorage(url)
@@ -128,7 +131,9 @@ def pruning_callback(trial, metrics: list[str]):
             if math.isnan(value):
                 missing = [m for m in metrics if m not in trainer.callback_metrics]
                 if missing:
-                    warnings.warn(f"pruning: {missing} not logged at step {trainer.global_step}", stacklevel=1)
+                    warnings.warn(
+                        f"pruning: {missing} not logged at step {trainer.global_step}", stacklevel=1
+                    )
                     return
                 raise FloatingPointError(f"the validation objective is NaN at step {trainer.global_step}")
             step = trainer.global_step
@@ -224,8 +229,14 @@ def run_study(
     )
     study.set_user_attr("objective", f"mean of {metrics} ({direction})")
     fn = trial_fn or lightning_trial
-    ctx = {"configs": configs, "extra": list(extra or []), "out": out / study_name, "metrics": metrics,
-           "seed": 0 if seed is None else seed, "prune": prune}
+    ctx = {
+        "configs": configs,
+        "extra": list(extra or []),
+        "out": out / study_name,
+        "metrics": metrics,
+        "seed": 0 if seed is None else seed,
+        "prune": prune,
+    }
 
     def objective(trial):
         params = suggest(trial, space)
@@ -259,16 +270,27 @@ def report(study, out: Path) -> dict:
     }
     if complete:
         best = study.best_trial
-        summary.update(best_value=best.value, best_params=best.params, best_trial=best.number,
-                       best_user_attrs=best.user_attrs)
+        summary.update(
+            best_value=best.value,
+            best_params=best.params,
+            best_trial=best.number,
+            best_user_attrs=best.user_attrs,
+        )
     (out / "best_params.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     keys = sorted({k for t in trials for k in t.params})
     with open(out / "trials.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["number", "state", "value", *keys, "fail_reason"])
         for t in trials:
-            w.writerow([t.number, t.state.name, "" if t.value is None else t.value,
-                        *[t.params.get(k, "") for k in keys], t.user_attrs.get("fail_reason", "")])
+            w.writerow(
+                [
+                    t.number,
+                    t.state.name,
+                    "" if t.value is None else t.value,
+                    *[t.params.get(k, "") for k in keys],
+                    t.user_attrs.get("fail_reason", ""),
+                ]
+            )
     _plots(study, out, len(complete))
     return summary
 
@@ -281,8 +303,11 @@ def _plots(study, out: Path, n_complete: int) -> None:
     from optuna.visualization import matplotlib as ovm
 
     warnings.filterwarnings("ignore", category=UserWarning, module="optuna")  # experimental-API notices
-    plots = [("history.png", ovm.plot_optimization_history, 1), ("importances.png", ovm.plot_param_importances, 2),
-             ("intermediate.png", ovm.plot_intermediate_values, 1)]
+    plots = [
+        ("history.png", ovm.plot_optimization_history, 1),
+        ("importances.png", ovm.plot_param_importances, 2),
+        ("intermediate.png", ovm.plot_intermediate_values, 1),
+    ]
     for name, fn, need in plots:
         if n_complete < need:
             (out / f"{name}.skipped.txt").write_text(f"needs {need} completed trials, has {n_complete}\n")
@@ -301,8 +326,12 @@ def _plots(study, out: Path, n_complete: int) -> None:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hilmd.tune", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", action="append", default=[], help="LightningCLI config (repeatable)")
-    p.add_argument("--scale", choices=["smoke", "tiny", "paper", "none"], default="tiny",
-                   help="compose configs/scale/<scale>.yaml last (none: the --config files as given)")
+    p.add_argument(
+        "--scale",
+        choices=["smoke", "tiny", "paper", "none"],
+        default="tiny",
+        help="compose configs/scale/<scale>.yaml last (none: the --config files as given)",
+    )
     p.add_argument("--n-trials", type=int, default=20)
     p.add_argument("--storage", default=None, help="RDB URL or journal:PATH (default sqlite under --out)")
     p.add_argument("--study-name", default="hilmd-tune")
@@ -332,11 +361,25 @@ def main(argv: list[str] | None = None) -> int:
 
     optuna.logging.set_verbosity(optuna.logging.INFO)
     study = run_study(
-        configs, args.n_trials, args.storage, args.study_name, args.space, args.out, extra,
-        args.timeout, args.seed, not args.no_prune, resolve_trial_fn(args.trial_fn),
+        configs,
+        args.n_trials,
+        args.storage,
+        args.study_name,
+        args.space,
+        args.out,
+        extra,
+        args.timeout,
+        args.seed,
+        not args.no_prune,
+        resolve_trial_fn(args.trial_fn),
     )
     summary = json.loads((Path(args.out) / args.study_name / "best_params.json").read_text())
-    print(json.dumps({k: summary.get(k) for k in ("study", "n_trials", "states", "best_value", "best_params")}, default=str))
+    print(
+        json.dumps(
+            {k: summary.get(k) for k in ("study", "n_trials", "states", "best_value", "best_params")},
+            default=str,
+        )
+    )
     return 0 if study is not None else 1
 
 

@@ -23,7 +23,7 @@ command:
   - --config
   - configs/hilmd.yaml
   - --config
-  - configs/data/trajectory_qa.yaml
+  - configs/data/trajectory.yaml
   - --config
   - configs/scale/paper.yaml
   - --test_after_fit=true

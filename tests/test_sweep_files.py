@@ -27,9 +27,23 @@ IDS = [p.stem for p in SWEEPS]
 PAPER = ROOT.parent / "shared" / "paper" / "000_f528695d2cb81440.txt"
 
 EXPECTED = {
-    "sota", "ablation-modules", "ablation-generator", "versatility", "ablation-frame", "ablation-num-frames",
-    "ablation-joint", "ablation-backbone", "ablation-scales", "ablation-adapters", "ablation-alpha",
-    "ablation-detector", "ablation-training", "ablation-position", "shikra-rd", "open-loop", "resolution",
+    "sota",
+    "ablation-modules",
+    "ablation-generator",
+    "versatility",
+    "ablation-frame",
+    "ablation-num-frames",
+    "ablation-joint",
+    "ablation-backbone",
+    "ablation-scales",
+    "ablation-adapters",
+    "ablation-alpha",
+    "ablation-detector",
+    "ablation-training",
+    "ablation-position",
+    "shikra-rd",
+    "open-loop",
+    "resolution",
 }
 
 
@@ -37,8 +51,13 @@ def _raw(path: Path) -> dict:
     return yaml.safe_load(path.read_text())
 
 
+PAPER_SWEEPS = [
+    p for p in SWEEPS if p.stem in EXPECTED
+]  # other sweep files (e.g. trends) are no table of the paper
+
+
 def test_every_table_of_the_paper_has_a_sweep_file():
-    assert {p.stem for p in SWEEPS} == EXPECTED
+    assert EXPECTED <= {p.stem for p in SWEEPS}
 
 
 @pytest.mark.parametrize("path", SWEEPS, ids=IDS)
@@ -54,7 +73,9 @@ def test_sweep_file_is_a_wandb_grid_sweep(path):
 def test_sweep_file_passes_wandbs_own_validation(path):
     violations = wandb_violations(_raw(path))
     if violations is None:
-        pytest.skip("wandb's sweep-config validation needs the wandb[sweeps] extra (packages `sweeps`, `jsonschema`), not installed")
+        pytest.skip(
+            "wandb's sweep-config validation needs the wandb[sweeps] extra (packages `sweeps`, `jsonschema`), not installed"
+        )
     assert violations == []
 
 
@@ -66,7 +87,10 @@ def test_sweep_file_passes_wandbs_own_validation(path):
         (lambda c: c.pop("parameters"), "'parameters' is a required property"),
         (lambda c: c["parameters"].update({"bad key!": {"values": [1]}}), "does not match"),
         (lambda c: c["parameters"].update({"model.init_args.x": {"values": []}}), "non-empty list"),
-        (lambda c: c["parameters"].update({"model.init_args.x": {"min": 0, "max": 1}}), "exactly 'value' or 'values'"),
+        (
+            lambda c: c["parameters"].update({"model.init_args.x": {"min": 0, "max": 1}}),
+            "exactly 'value' or 'values'",
+        ),
         (lambda c: c.update(command=c["command"][:-1]), "${args}"),
         (lambda c: c.update(metric={"goal": "maximize"}), "metric must be"),
     ],
@@ -168,7 +192,9 @@ def test_paper_numbers_are_self_consistent(path):
         elif {"avg", "bleu4", "miou"} <= set(p):
             consistent = abs(p["avg"] - (p["bleu4"] + p["miou"]) / 2) <= 0.051
             marked = "avg" in r.inconsistent
-            assert consistent != marked, f"{r.label}: AVG {p['avg']} vs B4/mIoU {p['bleu4']}/{p['miou']} (marked inconsistent: {marked})"
+            assert consistent != marked, (
+                f"{r.label}: AVG {p['avg']} vs B4/mIoU {p['bleu4']}/{p['miou']} (marked inconsistent: {marked})"
+            )
 
 
 def _latex_block(text: str, label: str) -> str:
@@ -179,7 +205,7 @@ def _latex_block(text: str, label: str) -> str:
 
 
 @pytest.mark.shared
-@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+@pytest.mark.parametrize("path", PAPER_SWEEPS, ids=[p.stem for p in PAPER_SWEEPS])
 def test_paper_numbers_match_the_papers_source(path):
     if not PAPER.is_file():
         pytest.skip(f"{PAPER} not present")
@@ -197,7 +223,9 @@ def test_paper_numbers_match_the_papers_source(path):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 continue
             printed = f"{value:.{decimals[key]}f}"
-            assert re.search(rf"(?<![\d.]){re.escape(printed)}(?![\d])", block), f"{label} {r.label} {key}: {printed} not in the paper's table"
+            assert re.search(rf"(?<![\d.]){re.escape(printed)}(?![\d])", block), (
+                f"{label} {r.label} {key}: {printed} not in the paper's table"
+            )
             checked += 1
     assert checked > 0
 
@@ -213,7 +241,10 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
     assert (tmp_path / "table.png").stat().st_size > 1000
     for c in sweep.columns:
         assert f"{c.get('header', c['key'])} paper" in md and f"{c['key']}_paper" in csv_text.splitlines()[0]
-    lines = {row["label"]: next(ln for ln in md.splitlines() if ln.startswith("| ") and f" {row['label']} |" in ln) for row in table["rows"]}
+    lines = {
+        row["label"]: next(ln for ln in md.splitlines() if ln.startswith("| ") and f" {row['label']} |" in ln)
+        for row in table["rows"]
+    }
     for r in sweep.rows:
         for key, value in r.paper.items():
             if key == "oom":
@@ -238,7 +269,10 @@ def _model_importable() -> str | None:
 
 
 # data configs these sweeps name -> the DataModule module they need (hilmd.data is lazy)
-DATA_MODULES = {"configs/data/shikra_rd.yaml": "hilmd.data.shikra", "configs/data/trajectory_qa.yaml": "hilmd.data.trajectory"}
+DATA_MODULES = {
+    "configs/data/shikra_rd.yaml": "hilmd.data.shikra",
+    "configs/data/trajectory.yaml": "hilmd.data.trajectory",
+}
 
 
 def _skip_unbuilt_data(sweep) -> None:
@@ -285,7 +319,10 @@ def test_every_cell_resolves_against_the_config_schema(path, cli_parser, tmp_pat
     sweep = load_sweep(path)
     _skip_unbuilt_data(sweep)
     for cell in sweep.cells("smoke", [0]):
-        args = cell.cli_args("configs/scale/smoke.yaml") + [f"--run_dir={tmp_path / cell.dirname}", "--seed_everything=0"]
+        args = cell.cli_args("configs/scale/smoke.yaml") + [
+            f"--run_dir={tmp_path / cell.dirname}",
+            "--seed_everything=0",
+        ]
         err = io.StringIO()
         try:
             with contextlib.redirect_stderr(err):
@@ -298,3 +335,24 @@ def test_every_cell_resolves_against_the_config_schema(path, cli_parser, tmp_pat
             for part in key.split("."):
                 got = got[part]
             assert got == value or str(got) == str(value), (path.name, cell.label, key, got, value)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="configs/scale/{smoke,tiny}.yaml set data.class_path: hilmd.data.DramaRolispDataModule and are composed "
+    "last, so the Shikra-RD / trajectory sweeps would silently run on DRAMA at those scales (lead: overlays should "
+    "set sizes only, or these sweeps need per-scale data configs). Remove this marker once fixed.",
+)
+@pytest.mark.parametrize("name", ["shikra-rd", "open-loop"])
+def test_cells_keep_their_sweeps_data_module(name, cli_parser, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    sweep = load_sweep(ROOT / "sweeps" / f"{name}.yaml")
+    wanted = next(
+        yaml.safe_load((ROOT / c).read_text())["data"]["class_path"]
+        for c in sweep.base_configs
+        if c.startswith("configs/data/")
+    )
+    for scale in ("smoke", "tiny"):
+        cell = sweep.cells(scale, [0])[0]
+        cfg = cli_parser.parse_args(cell.cli_args(f"configs/scale/{scale}.yaml"))
+        assert cfg["fit"]["data"]["class_path"] == wanted, (scale, cfg["fit"]["data"]["class_path"])

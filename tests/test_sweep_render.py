@@ -13,6 +13,25 @@ from hilmd.sweeps.spec import load_sweep, sweep_files
 from hilmd.sweeps.stats import kendall_tau_b, mean_std
 
 ROOT = Path(__file__).resolve().parents[1]
+PAPER_TABLES = {
+    "sota",
+    "ablation-modules",
+    "ablation-generator",
+    "versatility",
+    "ablation-frame",
+    "ablation-num-frames",
+    "ablation-joint",
+    "ablation-backbone",
+    "ablation-scales",
+    "ablation-adapters",
+    "ablation-alpha",
+    "ablation-detector",
+    "ablation-training",
+    "ablation-position",
+    "shikra-rd",
+    "open-loop",
+    "resolution",
+}
 
 
 @pytest.mark.parametrize(
@@ -86,8 +105,13 @@ class _FakeApi:
 
 def _run(n, seed, b4, miou, state="finished"):
     return SimpleNamespace(
-        name=f"run-{n}-{seed}", state=state,
-        config={"model.init_args.vision.st_adapter": False, "model.init_args.spatial.num_p_adapters": n, "seed_everything": seed},
+        name=f"run-{n}-{seed}",
+        state=state,
+        config={
+            "model.init_args.vision.st_adapter": False,
+            "model.init_args.spatial.num_p_adapters": n,
+            "seed_everything": seed,
+        },
         summary={"test/bleu4": b4, "test/miou": miou, "train/loss": 1.0, "_step": 10},
     )
 
@@ -95,11 +119,35 @@ def _run(n, seed, b4, miou, state="finished"):
 def test_table_from_a_wandb_sweep(tmp_path):
     from hilmd.sweep import main
 
-    api = _FakeApi([_run(1, 0, 40.0, 30.0), _run(1, 1, 42.0, 32.0), _run(3, 0, 45.0, 50.0), _run(4, 0, 99.0, 99.0, state="crashed"),
-                    SimpleNamespace(name="nested", state="finished",
-                                    config={"model": {"init_args": {"spatial": {"num_p_adapters": 2}, "vision": {"st_adapter": False}}}},
-                                    summary={"test/bleu4": 43.0, "test/miou": 40.0})])
-    rc = main(["table", str(ROOT / "sweeps" / "ablation-adapters.yaml"), "--out", str(tmp_path), "--from-wandb", "me/hilmd/abc123"], wandb_api=api)
+    api = _FakeApi(
+        [
+            _run(1, 0, 40.0, 30.0),
+            _run(1, 1, 42.0, 32.0),
+            _run(3, 0, 45.0, 50.0),
+            _run(4, 0, 99.0, 99.0, state="crashed"),
+            SimpleNamespace(
+                name="nested",
+                state="finished",
+                config={
+                    "model": {
+                        "init_args": {"spatial": {"num_p_adapters": 2}, "vision": {"st_adapter": False}}
+                    }
+                },
+                summary={"test/bleu4": 43.0, "test/miou": 40.0},
+            ),
+        ]
+    )
+    rc = main(
+        [
+            "table",
+            str(ROOT / "sweeps" / "ablation-adapters.yaml"),
+            "--out",
+            str(tmp_path),
+            "--from-wandb",
+            "me/hilmd/abc123",
+        ],
+        wandb_api=api,
+    )
     assert rc == 0 and api.asked == "me/hilmd/abc123"
     md = (tmp_path / "ablation-adapters" / "table.md").read_text()
     assert "| 1 | 55.4 | 41.0 ± 1.4 | 52.6 | 31.0 ± 1.4 |" in md
@@ -111,6 +159,8 @@ def test_table_from_a_wandb_sweep(tmp_path):
 def test_every_sweep_has_a_make_target():
     mk = (ROOT / "mk" / "sweeps.mk").read_text()
     for path in sweep_files(ROOT / "sweeps"):
+        if path.stem not in PAPER_TABLES:  # other sweeps (e.g. trends) bring their own mk file
+            continue
         target = "figure-resolution" if path.stem == "resolution" else f"table-{path.stem}"
         assert f"\n{target}: install ## " in mk, target
     for target in ("tables", "tune", "tune-workers"):

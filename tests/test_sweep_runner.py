@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "sweeps" / "ablation-adapters.yaml"
 
 FAKE_CLI = textwrap.dedent(
-    r'''
+    r"""
     import json, os, signal, sys, time
     from pathlib import Path
     args = sys.argv[1:]
@@ -49,7 +49,7 @@ FAKE_CLI = textwrap.dedent(
     metrics = {"bleu4": 50.0 + n + 0.5 * seed, "miou": 40.0 + 4 * n - seed, "n": 10,
                "size_bins": {"small": "<32^2", "large": ">96^2"}}
     (run_dir / "test_metrics.json").write_text(json.dumps(metrics))
-    '''
+    """
 )
 
 
@@ -69,9 +69,24 @@ def _calls(log: Path) -> list[str]:
 
 
 def _runner(fake, *extra, env=None):
-    cmd = [sys.executable, "-m", "hilmd.sweep", "run", str(SWEEP), "--scale", "smoke", "--out", str(fake["out"]),
-           "--no-artifacts", "--cli", " ".join(fake["cli"]), *extra]
-    return subprocess.run(cmd, cwd=ROOT, env={**fake["env"], **(env or {})}, capture_output=True, text=True, timeout=60)
+    cmd = [
+        sys.executable,
+        "-m",
+        "hilmd.sweep",
+        "run",
+        str(SWEEP),
+        "--scale",
+        "smoke",
+        "--out",
+        str(fake["out"]),
+        "--no-artifacts",
+        "--cli",
+        " ".join(fake["cli"]),
+        *extra,
+    ]
+    return subprocess.run(
+        cmd, cwd=ROOT, env={**fake["env"], **(env or {})}, capture_output=True, text=True, timeout=60
+    )
 
 
 def _records(out: Path) -> dict[str, dict]:
@@ -94,7 +109,7 @@ def test_killed_sweep_resumes_without_rerunning_finished_cells(fake):
 
     second = _runner(fake)
     assert second.returncode == 0, second.stdout + second.stderr
-    calls = _calls(fake["log"])[len(calls_before):]
+    calls = _calls(fake["log"])[len(calls_before) :]
     dirs = {lbl: rec for lbl, rec in _records(fake["out"]).items()}
     assert all(rec["status"] == "done" for rec in dirs.values()) and len(dirs) == 4
     first_dir = recs["1"]["_dir"]
@@ -128,13 +143,32 @@ def test_cell_record_and_seeds(fake, tmp_path):
     env_backup = dict(os.environ)
     os.environ.update(fake["env"])
     try:
-        run = run_sweep(sweep, "smoke", [0, 1], fake["out"], only=["2", "3"], cli=fake["cli"], artifacts=False, log=logs.append)
+        run = run_sweep(
+            sweep,
+            "smoke",
+            [0, 1],
+            fake["out"],
+            only=["2", "3"],
+            cli=fake["cli"],
+            artifacts=False,
+            log=logs.append,
+        )
     finally:
         os.environ.clear()
         os.environ.update(env_backup)
     assert len(run.results) == 4 and not run.failed
     rec = json.loads((run.results[0].dir / "cell.json").read_text())
-    for key in ("overrides", "seed", "scale", "git", "packages", "wall_time_s", "peak_rss_mib", "metrics", "command"):
+    for key in (
+        "overrides",
+        "seed",
+        "scale",
+        "git",
+        "packages",
+        "wall_time_s",
+        "peak_rss_mib",
+        "metrics",
+        "command",
+    ):
         assert key in rec, key
     assert rec["overrides"]["model.init_args.spatial.num_p_adapters"] == 2
     assert rec["git"]["commit"] and rec["packages"]["wandb"]
@@ -168,3 +202,40 @@ def test_dry_run_prints_commands_and_runs_nothing(fake):
     assert res.returncode == 0, res.stderr
     assert "num_p_adapters=4" in res.stdout and "num_p_adapters=3" not in res.stdout
     assert _calls(fake["log"]) == []
+
+
+@pytest.mark.slow
+def test_one_real_cell_runs_fit_then_test_at_smoke_scale(tmp_path):
+    """The runner and the real ``hilmd.cli`` agree: run dir, --test_after_fit, metrics, resolved config."""
+    import importlib.util
+
+    for mod in ("hilmd.model", "hilmd.data", "hilmd.cli"):
+        if importlib.util.find_spec(mod) is None:
+            pytest.skip(f"{mod} is not written yet")
+    env = {k: v for k, v in os.environ.items() if k != "HILMD_SWEEP_CLI"}
+    env.update(WANDB_MODE="disabled", HILMD_HOME=str(tmp_path))
+    cmd = [
+        sys.executable,
+        "-m",
+        "hilmd.sweep",
+        "run",
+        str(SWEEP),
+        "--scale",
+        "smoke",
+        "--out",
+        str(tmp_path / "results"),
+        "--only",
+        "3",
+        "--no-artifacts",
+        "--timeout",
+        "300",
+    ]
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=360)
+    recs = list((tmp_path / "results" / "ablation-adapters").glob("*/cell.json"))
+    assert len(recs) == 1
+    rec = json.loads(recs[0].read_text())
+    assert res.returncode == 0 and rec["status"] == "done", (rec.get("error"), res.stdout[-2000:])
+    cell = recs[0].parent
+    assert (cell / "config.yaml").is_file() and (cell / "run_info.json").is_file()
+    assert "num_p_adapters: 3" in (cell / "config.yaml").read_text()
+    assert 0 <= rec["metrics"]["miou"] <= 100 and "bleu4" in rec["metrics"]

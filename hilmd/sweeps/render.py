@@ -44,7 +44,9 @@ def _fmt(v: float | None, decimals: int) -> str:
     return "–" if v is None else f"{v:.{decimals}f}"
 
 
-def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None) -> dict:
+def build_table(
+    sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None
+) -> dict:
     """The table as data: rows with paper and our values per column, and the ordering check."""
     failures = failures or {}
     columns = sweep.columns
@@ -109,7 +111,8 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
         pairs = [
             (_num(e["values"][key]["paper"]), e["values"][key]["ours"])
             for e in rows
-            if _num(e["values"][key]["paper"]) is not None and e["values"][key]["ours"] is not None
+            if _num(e["values"][key]["paper"]) is not None
+            and e["values"][key]["ours"] is not None
             and not (row_objs.get(e["label"]) and row_objs[e["label"]].delta)
         ]
         tau = kendall_tau_b([p for p, _ in pairs], [o for _, o in pairs]) if len(pairs) >= 2 else None
@@ -123,7 +126,9 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
             verdict = "no agreement"
         else:
             verdict = "disagrees"
-        ordering.append({"key": key, "header": col.get("header", key), "n": len(pairs), "tau_b": tau, "verdict": verdict})
+        ordering.append(
+            {"key": key, "header": col.get("header", key), "n": len(pairs), "tau_b": tau, "verdict": verdict}
+        )
     return {
         "sweep": sweep.name,
         "table": sweep.paper.get("table"),
@@ -138,7 +143,14 @@ def build_table(sweep: Sweep, results: dict[str, list[dict]], scale: str, failur
     }
 
 
-def render(sweep: Sweep, results: dict[str, list[dict]], scale: str, out_dir: Path, failures: dict[str, str] | None = None, source: str = "local") -> dict:
+def render(
+    sweep: Sweep,
+    results: dict[str, list[dict]],
+    scale: str,
+    out_dir: Path,
+    failures: dict[str, str] | None = None,
+    source: str = "local",
+) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = build_table(sweep, results, scale, failures)
@@ -184,14 +196,20 @@ def to_markdown(table: dict) -> str:
             v = r["values"][c["key"]]
             d = int(c.get("decimals", 1))
             paper = v["paper"]
-            cells.append(_fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper)))
+            cells.append(
+                _fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper))
+            )
             ours = _fmt(v["ours"], d)
             if v["std"] is not None:
                 ours += f" ± {v['std']:.{d}f}"
             cells.append(ours)
         cells += [str(r["seeds"]), r["status"]]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):", ""]
+    lines += [
+        "",
+        "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):",
+        "",
+    ]
     lines.append("| metric | rows | tau_b | verdict |")
     lines.append("|---|---|---|---|")
     for o in table["ordering"]:
@@ -216,7 +234,14 @@ def write_csv(table: dict, path: Path) -> None:
         w = csv.writer(f)
         w.writerow(header)
         for r in table["rows"]:
-            line = [r["group"] or "", r["label"], r["status"], r["seeds"], table["scale"], _size_bins_text(table["size_bins"])]
+            line = [
+                r["group"] or "",
+                r["label"],
+                r["status"],
+                r["seeds"],
+                table["scale"],
+                _size_bins_text(table["size_bins"]),
+            ]
             for c in cols:
                 v = r["values"][c["key"]]
                 line += [
@@ -233,7 +258,14 @@ def plot(table: dict, path: Path, spec: dict | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cols = [c for c in table["columns"] if any(_num(r["values"][c["key"]]["paper"]) is not None or r["values"][c["key"]]["ours"] is not None for r in table["rows"])]
+    cols = [
+        c
+        for c in table["columns"]
+        if any(
+            _num(r["values"][c["key"]]["paper"]) is not None or r["values"][c["key"]]["ours"] is not None
+            for r in table["rows"]
+        )
+    ]
     cols = cols[:8] or table["columns"][:1]
     n = max(1, len(cols))
     ncols = min(n, 4)
@@ -250,13 +282,26 @@ def plot(table: dict, path: Path, spec: dict | None = None) -> None:
             _line(ax, table, key, spec)
         else:
             xs = range(len(rows))
-            ax.bar([x - 0.2 for x in xs], [p if p is not None else 0 for p in paper], 0.4, label="paper", color="#9aa5b1")
-            ax.bar([x + 0.2 for x in xs], [o if o is not None else 0 for o in ours], 0.4, yerr=std, label=f"ours ({table['scale']})", color="#2f6db5")
+            ax.bar(
+                [x - 0.2 for x in xs],
+                [p if p is not None else 0 for p in paper],
+                0.4,
+                label="paper",
+                color="#9aa5b1",
+            )
+            ax.bar(
+                [x + 0.2 for x in xs],
+                [o if o is not None else 0 for o in ours],
+                0.4,
+                yerr=std,
+                label=f"ours ({table['scale']})",
+                color="#2f6db5",
+            )
             ax.set_xticks(list(xs))
             ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
         ax.set_title(c.get("header", key), fontsize=9)
         ax.legend(fontsize=7)
-    for ax in list(axes.flat)[len(cols):]:
+    for ax in list(axes.flat)[len(cols) :]:
         ax.axis("off")
     fig.suptitle(f"{table['sweep']} ({table.get('table') or ''}) at scale {table['scale']}", fontsize=10)
     fig.tight_layout()
@@ -270,7 +315,9 @@ def _line(ax, table: dict, key: str, spec: dict) -> None:
     for r in table["rows"]:
         if r.get("x") is None:
             continue
-        series.setdefault(r.get("series") or "", []).append((r["x"], _num(r["values"][key]["paper"]), r["values"][key]["ours"]))
+        series.setdefault(r.get("series") or "", []).append(
+            (r["x"], _num(r["values"][key]["paper"]), r["values"][key]["ours"])
+        )
     xs_all = set()
     for name, pts in series.items():
         pts.sort(key=lambda t: t[0])

@@ -288,8 +288,10 @@ def run_sweep(
     if dry_run:
         for i, cell in enumerate(cells, 1):
             state = "done" if is_done(sweep_out / cell.dirname) else "todo"
-            log(f"[{i}/{len(cells)}] {cell.label} seed {cell.seed} ({state}): "
-                f"{shlex.join([*cli, *cell.cli_args(SCALE_CONFIG.format(scale=scale))])}")
+            log(
+                f"[{i}/{len(cells)}] {cell.label} seed {cell.seed} ({state}): "
+                f"{shlex.join([*cli, *cell.cli_args(SCALE_CONFIG.format(scale=scale))])}"
+            )
         return run
     if not cells:
         log(f"[sweep] {sweep.name}: no cell to run (check --only)")
@@ -310,7 +312,9 @@ def run_sweep(
     durations: list[float] = []
     try:
         todo = [c for c in cells if not is_done(sweep_out / c.dirname)]
-        log(f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done")
+        log(
+            f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done"
+        )
         n_run = 0
         for i, cell in enumerate(cells, 1):
             cell_dir = sweep_out / cell.dirname
@@ -327,7 +331,9 @@ def run_sweep(
             left = len(todo) - n_run
             eta = (sum(durations) / len(durations)) * left
             what = "done" if res.status == DONE else "FAILED"
-            log(f"{head} | {what} in {_fmt_duration(res.wall_time_s)} | {left} left, ETA {_fmt_duration(eta)}")
+            log(
+                f"{head} | {what} in {_fmt_duration(res.wall_time_s)} | {left} left, ETA {_fmt_duration(eta)}"
+            )
             if res.error:
                 last = res.error.strip().splitlines()[-1] if res.error.strip() else ""
                 log(f"    error: {last}")
@@ -340,7 +346,13 @@ def run_sweep(
             "scale": scale,
             "seeds": seeds,
             "cells": [
-                {"label": r.cell.label, "seed": r.cell.seed, "dir": r.dir.name, "status": r.status, "skipped": r.skipped}
+                {
+                    "label": r.cell.label,
+                    "seed": r.cell.seed,
+                    "dir": r.dir.name,
+                    "status": r.status,
+                    "skipped": r.skipped,
+                }
                 for r in run.results
             ],
         },
@@ -375,7 +387,9 @@ def collect_local(sweep: Sweep, out: Path, scale: str) -> dict[str, list[dict]]:
         cell = current.get(rec.get("key"))
         if cell is None or rec.get("metrics") is None:
             continue
-        found.setdefault(cell.label, []).append({**rec["metrics"], **_cell_extras(rec, path_of(sweep_out, rec))})
+        found.setdefault(cell.label, []).append(
+            {**rec["metrics"], **_cell_extras(rec, path_of(sweep_out, rec))}
+        )
     return found
 
 

@@ -51,8 +51,21 @@ _SCALE_RE = re.compile(r"(^|/)configs/scale/[^/]+\.ya?ml$")
 # The top-level keys of W&B's sweep schema (wandb/sweeps: config/schema.json, additionalProperties
 # false), and the parameter forms a grid sweep may use.
 WANDB_TOP_LEVEL = {
-    "apiVersion", "kind", "controller", "description", "program", "job", "docker_image_uri",
-    "entity", "project", "method", "command", "name", "run_cap", "metric", "early_terminate",
+    "apiVersion",
+    "kind",
+    "controller",
+    "description",
+    "program",
+    "job",
+    "docker_image_uri",
+    "entity",
+    "project",
+    "method",
+    "command",
+    "name",
+    "run_cap",
+    "metric",
+    "early_terminate",
     "parameters",
 }
 _PARAM_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.-]*$")
@@ -119,10 +132,16 @@ def structural_violations(config: Any) -> list[str]:
             if spec.get("distribution", "categorical") != "categorical":
                 out.append(f"parameter {name!r}: values' distribution must be categorical")
         else:
-            out.append(f"parameter {name!r}: a grid parameter has exactly 'value' or 'values' (got {sorted(spec)})")
+            out.append(
+                f"parameter {name!r}: a grid parameter has exactly 'value' or 'values' (got {sorted(spec)})"
+            )
     if "metric" in config:
         metric = config["metric"]
-        if not isinstance(metric, dict) or "name" not in metric or set(metric) - {"name", "goal", "target", "impute", "impute_while_running"}:
+        if (
+            not isinstance(metric, dict)
+            or "name" not in metric
+            or set(metric) - {"name", "goal", "target", "impute", "impute_while_running"}
+        ):
             out.append("metric must be a mapping with 'name' (and optionally goal/target)")
         elif metric.get("goal", "minimize") not in ("minimize", "maximize"):
             out.append("metric.goal must be minimize or maximize")
@@ -221,7 +240,9 @@ class Sweep:
     def row_for(self, params: dict[str, Any]) -> Row | None:
         hits = [r for r in self.rows if r.matches(params)]
         if len(hits) > 1:
-            raise SweepError(f"{self.name}: grid point {params} matches several rows: {[r.label for r in hits]}")
+            raise SweepError(
+                f"{self.name}: grid point {params} matches several rows: {[r.label for r in hits]}"
+            )
         return hits[0] if hits else None
 
     def cells(self, scale: str, seeds: list[int], only: list[str] | None = None) -> list[Cell]:
@@ -268,7 +289,17 @@ class Sweep:
             "scale": scale,
             "seed": seed,
         }
-        return Cell(self.name, dict(params), label, scale, seed, config_files, overrides, list(self.flags), fingerprint)
+        return Cell(
+            self.name,
+            dict(params),
+            label,
+            scale,
+            seed,
+            config_files,
+            overrides,
+            list(self.flags),
+            fingerprint,
+        )
 
     def scale_values(self, overrides: dict[str, Any], scale: str) -> dict[str, Any]:
         """Replace paper-scale values by the scale's (``scale_values`` of the paper file)."""

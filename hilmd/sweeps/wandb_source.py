@@ -25,7 +25,9 @@ def _lookup(config: dict, key: str) -> Any:
     return node
 
 
-def collect_wandb(sweep: Sweep, sweep_path: str, api: Any = None, prefix: str = "test/") -> dict[str, list[dict]]:
+def collect_wandb(
+    sweep: Sweep, sweep_path: str, api: Any = None, prefix: str = "test/"
+) -> dict[str, list[dict]]:
     """Metrics by row label from the runs of W&B sweep ``ENTITY/PROJECT/SWEEP_ID``."""
     if api is None:
         import wandb
@@ -41,7 +43,9 @@ def collect_wandb(sweep: Sweep, sweep_path: str, api: Any = None, prefix: str = 
         row = sweep.row_for(params)
         label = row.label if row else auto_label(params)
         summary = dict(run.summary or {})
-        metrics = {k[len(prefix):]: v for k, v in summary.items() if isinstance(k, str) and k.startswith(prefix)}
+        metrics = {
+            k[len(prefix) :]: v for k, v in summary.items() if isinstance(k, str) and k.startswith(prefix)
+        }
         if not metrics:
             continue
         metrics["_seed"] = _lookup(config, "seed_everything")
