@@ -51,7 +51,9 @@ def _sdpa_forward(query_shape, key_shape, value_shape, *args, out_shape=None, **
 
 def _sdpa_cpu_backward(grad_out_shape, query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs):
     """``_scaled_dot_product_flash_attention_for_cpu_backward(grad_out, q, k, v, out, lse, ...)``."""
-    return sdpa_backward_flop_count(tuple(grad_out_shape), tuple(query_shape), tuple(key_shape), tuple(value_shape))
+    return sdpa_backward_flop_count(
+        tuple(grad_out_shape), tuple(query_shape), tuple(key_shape), tuple(value_shape)
+    )
 
 
 def _sdpa_math(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs) -> int:

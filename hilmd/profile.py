@@ -63,19 +63,39 @@ class PaperSize:
     frames: int = 5
     video_size: int = 224
     text_tokens: int = 64  # prompt + answer tokens beside the visual tokens (a ROLISP caption is ~40)
-    vit: dict = field(default_factory=lambda: dict(
-        hidden_size=1408, num_hidden_layers=39, num_attention_heads=16, intermediate_size=6144,
-        patch_size=14, image_size=224, qkv_bias=True, layer_norm_eps=1e-6,
-    ))
-    qformer: dict = field(default_factory=lambda: dict(
-        hidden_size=768, num_hidden_layers=12, num_attention_heads=12, intermediate_size=3072,
-        cross_attention_frequency=2,
-    ))
+    vit: dict = field(
+        default_factory=lambda: dict(
+            hidden_size=1408,
+            num_hidden_layers=39,
+            num_attention_heads=16,
+            intermediate_size=6144,
+            patch_size=14,
+            image_size=224,
+            qkv_bias=True,
+            layer_norm_eps=1e-6,
+        )
+    )
+    qformer: dict = field(
+        default_factory=lambda: dict(
+            hidden_size=768,
+            num_hidden_layers=12,
+            num_attention_heads=12,
+            intermediate_size=3072,
+            cross_attention_frequency=2,
+        )
+    )
     num_query_tokens: int = 32
-    llm: dict = field(default_factory=lambda: dict(
-        hidden_size=4096, num_hidden_layers=32, num_attention_heads=32, num_key_value_heads=32,
-        intermediate_size=11008, vocab_size=32000, max_position_embeddings=2048,
-    ))
+    llm: dict = field(
+        default_factory=lambda: dict(
+            hidden_size=4096,
+            num_hidden_layers=32,
+            num_attention_heads=32,
+            num_key_value_heads=32,
+            intermediate_size=11008,
+            vocab_size=32000,
+            max_position_embeddings=2048,
+        )
+    )
     hrs_encoder: str = "resnet50"
     hrs_dim: int = 256
     num_scales: int = 3
@@ -91,8 +111,9 @@ class PaperSize:
 class ProfiledModel(nn.Module):
     """The forward pass of one training step (no data, no tokenizer): what the profile counts."""
 
-    def __init__(self, size: PaperSize, kind: str, resolution: int, attn: str = "eager",
-                 training: str = "frozen"):
+    def __init__(
+        self, size: PaperSize, kind: str, resolution: int, attn: str = "eager", training: str = "frozen"
+    ):
         super().__init__()
         from hilmd.model.detector import QueryAwareDetector
         from hilmd.model.llm import LanguageModel, build_causal_lm
@@ -110,17 +131,33 @@ class ProfiledModel(nn.Module):
             from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
             from hilmd.model.p_adapter import PAdapter, p_adapter_blocks
 
-            self.spatial = HRSEncoder(build_backbone(size.hrs_encoder), num_scales=size.num_scales, dim=size.hrs_dim)
+            self.spatial = HRSEncoder(
+                build_backbone(size.hrs_encoder), num_scales=size.num_scales, dim=size.hrs_dim
+            )
             blocks = p_adapter_blocks(size.vit["num_hidden_layers"], size.num_p_adapters)
-            p_adapters = {b: PAdapter(size.vit["hidden_size"], size.hrs_dim, size.p_adapter_heads) for b in blocks}
-        self.temporal = TemporalStream(vit, "blip2", size.frames, st_adapter=True, st_adapter_dim=size.st_adapter_dim,
-                                       p_adapters=p_adapters)
+            p_adapters = {
+                b: PAdapter(size.vit["hidden_size"], size.hrs_dim, size.p_adapter_heads) for b in blocks
+            }
+        self.temporal = TemporalStream(
+            vit,
+            "blip2",
+            size.frames,
+            st_adapter=True,
+            st_adapter_dim=size.st_adapter_dim,
+            p_adapters=p_adapters,
+        )
         qformer = build_qformer(size.vit["hidden_size"], size.qformer)
-        self.projection = QFormerProjection(qformer, size.vit["hidden_size"], size.llm["hidden_size"],
-                                            size.num_query_tokens, size.frames)
-        self.llm = LanguageModel(build_causal_lm(size.llm | {"model_type": "llama"}), tokenizer=None,
-                                 training=training, lora_r=size.lora_r, lora_alpha=size.lora_alpha,
-                                 lora_target_modules=list(size.lora_target_modules))
+        self.projection = QFormerProjection(
+            qformer, size.vit["hidden_size"], size.llm["hidden_size"], size.num_query_tokens, size.frames
+        )
+        self.llm = LanguageModel(
+            build_causal_lm(size.llm | {"model_type": "llama"}),
+            tokenizer=None,
+            training=training,
+            lora_r=size.lora_r,
+            lora_alpha=size.lora_alpha,
+            lora_target_modules=list(size.lora_target_modules),
+        )
         self.llm.apply_training_mode()
         # the detector reads I (its 3 scales) in HiLM-D, the visual tokens Z_v in the baseline (§4.2)
         feature_dims = [size.hrs_dim] * size.num_scales if kind == "hilmd" else [size.llm["hidden_size"]]
@@ -138,18 +175,25 @@ class ProfiledModel(nn.Module):
             p.requires_grad_(False)
         for p in lora:
             p.requires_grad_(True)
-        trainable = [self.temporal.st_adapters, self.temporal.p_adapters, self.spatial, self.projection,
-                     self.detector]
+        trainable = [
+            self.temporal.st_adapters,
+            self.temporal.p_adapters,
+            self.spatial,
+            self.projection,
+            self.detector,
+        ]
         for m in trainable:
             if m is not None:
                 m.requires_grad_(True)
-        self.projection.qformer.requires_grad_(False)   # pretrained (MiniGPT-4) Q-Former: frozen
+        self.projection.qformer.requires_grad_(False)  # pretrained (MiniGPT-4) Q-Former: frozen
 
     def inputs(self, device="meta", dtype=torch.float32) -> dict:
         s = self.size
         video_size = self.resolution if self.kind == "baseline" else s.video_size
-        x = {"video": torch.rand(1, s.frames, 3, video_size, video_size, device=device, dtype=dtype),
-             "text": torch.randint(0, s.llm["vocab_size"], (1, s.text_tokens), device=device)}
+        x = {
+            "video": torch.rand(1, s.frames, 3, video_size, video_size, device=device, dtype=dtype),
+            "text": torch.randint(0, s.llm["vocab_size"], (1, s.text_tokens), device=device),
+        }
         if self.kind == "hilmd":
             x["hr"] = torch.rand(1, 1, 3, self.resolution, self.resolution, device=device, dtype=dtype)
         return x
@@ -164,10 +208,13 @@ class ProfiledModel(nn.Module):
         # batch 1, nothing padded: a ready 4D causal mask, because building one from a 2D mask (or
         # checking position ids for packed sequences) calls .item(), which meta tensors cannot
         n = embeds.shape[1]
-        causal = torch.full((1, 1, n, n), torch.finfo(embeds.dtype).min, dtype=embeds.dtype, device=embeds.device)
-        out = self.llm.model(inputs_embeds=embeds, attention_mask=causal.triu(1), output_hidden_states=True,
-                             use_cache=False)
-        logits = out.logits[:, z_v.shape[1]:-1]
+        causal = torch.full(
+            (1, 1, n, n), torch.finfo(embeds.dtype).min, dtype=embeds.dtype, device=embeds.device
+        )
+        out = self.llm.model(
+            inputs_embeds=embeds, attention_mask=causal.triu(1), output_hidden_states=True, use_cache=False
+        )
+        logits = out.logits[:, z_v.shape[1] : -1]
         loss = nn.functional.cross_entropy(logits.flatten(0, 1).float(), text[:, 1:].flatten())
         h = out.hidden_states[-1][:, -1]
         det = self.detector(h, scales if scales is not None else [z_v])
@@ -175,8 +222,9 @@ class ProfiledModel(nn.Module):
         return loss
 
 
-def build(kind: str, resolution: int, size: PaperSize | None = None, attn: str = "eager",
-          training: str = "frozen") -> ProfiledModel:
+def build(
+    kind: str, resolution: int, size: PaperSize | None = None, attn: str = "eager", training: str = "frozen"
+) -> ProfiledModel:
     with torch.device("meta"):
         return ProfiledModel(size or PaperSize(), kind, resolution, attn, training).eval()
 
@@ -184,7 +232,9 @@ def build(kind: str, resolution: int, size: PaperSize | None = None, attn: str =
 # -- measuring -----------------------------------------------------------------------------------
 def count_forward_flops(model: ProfiledModel, counting: Counting = "flops") -> tuple[int, dict[str, int]]:
     x = model.inputs()
-    with torch.no_grad(), count_flops(counting) as fc:
+    # grad mode on (nothing is run backward): under no_grad, views of trainable parameters confuse
+    # the module tracker of FlopCounterMode ("Expected gradient function to be set")
+    with count_flops(counting) as fc:
         model(**x)
     mods = fc.by_module()
     parts = {}
@@ -220,20 +270,33 @@ def memory_estimate(model: ProfiledModel) -> dict[str, float]:
     act = saved_activation_bytes(lambda: model(**x), list(model.parameters()))
     weights = frozen * 2 + trainable * 4
     states = trainable * (4 + 8)
-    return {"weights_gb": weights / GIB, "grads_optimizer_gb": states / GIB, "activations_gb": act / GIB,
-            "train_memory_gb": (weights + states + act) / GIB}
+    return {
+        "weights_gb": weights / GIB,
+        "grads_optimizer_gb": states / GIB,
+        "activations_gb": act / GIB,
+        "train_memory_gb": (weights + states + act) / GIB,
+    }
 
 
-def profile(resolutions: list[int], counting: Counting = "flops", size: PaperSize | None = None) -> list[dict]:
+def profile(
+    resolutions: list[int], counting: Counting = "flops", size: PaperSize | None = None
+) -> list[dict]:
     rows = []
     for kind in ("baseline", "hilmd"):
         for r in resolutions:
             model = build(kind, r, size)
             flops, parts = count_forward_flops(model, counting)
             mem = memory_estimate(model)
-            rows.append({"model": kind, "resolution": int(r), "flops": float(flops),
-                         "train_memory_gb": round(mem["train_memory_gb"], 3), "parts": parts,
-                         **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"}})
+            rows.append(
+                {
+                    "model": kind,
+                    "resolution": int(r),
+                    "flops": float(flops),
+                    "train_memory_gb": round(mem["train_memory_gb"], 3),
+                    "parts": parts,
+                    **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"},
+                }
+            )
     return rows
 
 
@@ -249,14 +312,26 @@ def build_hilmd(size: PaperSize | None = None, encoder: str | None = None, train
     size = size or PaperSize()
     with torch.device("meta"):
         return HiLMD(
-            vision=VisionSettings(kind="blip2", config=size.vit, num_frames=size.frames,
-                                  st_adapter_dim=size.st_adapter_dim),
-            spatial=SpatialSettings(encoder=encoder or size.hrs_encoder, dim=size.hrs_dim, num_scales=size.num_scales,
-                                    num_p_adapters=size.num_p_adapters, num_heads=size.p_adapter_heads),
-            projection=ProjectionSettings(type="qformer", config=size.qformer, frozen=True,
-                                          num_query_tokens=size.num_query_tokens),
-            llm=LLMSettings(config=size.llm | {"model_type": "llama"}, training=training, lora_r=size.lora_r,
-                            lora_alpha=size.lora_alpha, lora_target_modules=list(size.lora_target_modules)),
+            vision=VisionSettings(
+                kind="blip2", config=size.vit, num_frames=size.frames, st_adapter_dim=size.st_adapter_dim
+            ),
+            spatial=SpatialSettings(
+                encoder=encoder or size.hrs_encoder,
+                dim=size.hrs_dim,
+                num_scales=size.num_scales,
+                num_p_adapters=size.num_p_adapters,
+                num_heads=size.p_adapter_heads,
+            ),
+            projection=ProjectionSettings(
+                type="qformer", config=size.qformer, frozen=True, num_query_tokens=size.num_query_tokens
+            ),
+            llm=LLMSettings(
+                config=size.llm | {"model_type": "llama"},
+                training=training,
+                lora_r=size.lora_r,
+                lora_alpha=size.lora_alpha,
+                lora_target_modules=list(size.lora_target_modules),
+            ),
         )
 
 
@@ -271,8 +346,11 @@ def parameter_counts(size: PaperSize | None = None) -> dict[str, dict[str, int]]
     frozen = build_hilmd(size, "resnet50").parameter_counts()
     out["frozen parts (total)"] = {k: v["total"] - v["trainable"] for k, v in frozen.items()}
     h, layers = size.llm["hidden_size"], size.llm["num_hidden_layers"]
-    out["LoRA alternatives"] = {"r=16 q,v": layers * 16 * 2 * (h + h), "r=8 q,k,v,o": layers * 8 * 4 * (h + h),
-                                "r=64 q,v": layers * 64 * 2 * (h + h)}
+    out["LoRA alternatives"] = {
+        "r=16 q,v": layers * 16 * 2 * (h + h),
+        "r=8 q,k,v,o": layers * 8 * 4 * (h + h),
+        "r=64 q,v": layers * 64 * 2 * (h + h),
+    }
     return out
 
 
@@ -283,9 +361,11 @@ def params_table(counts: dict[str, dict[str, int]]) -> str:
     for part in parts:
         cells = [f"{counts[c][part] / 1e6:.2f}M" if part in counts[c] else "" for c in cols]
         lines.append(f"| {part} | " + " | ".join(cells) + " |")
-    lines.append(f"\npaper: {PAPER_PARAMS_M['spatial_stream_adapters']}M trainable (§3.2, spatial stream's "
-                 f"lightweight modules); Table training: Frozen {PAPER_PARAMS_M['trainable_frozen_llm']}M, "
-                 f"LoRA {PAPER_PARAMS_M['trainable_lora_llm']}M trainable")
+    lines.append(
+        f"\npaper: {PAPER_PARAMS_M['spatial_stream_adapters']}M trainable (§3.2, spatial stream's "
+        f"lightweight modules); Table training: Frozen {PAPER_PARAMS_M['trainable_frozen_llm']}M, "
+        f"LoRA {PAPER_PARAMS_M['trainable_lora_llm']}M trainable"
+    )
     return "\n".join(lines)
 
 
@@ -296,16 +376,21 @@ def _e10(x: float, counting: str) -> float:
 
 def markdown_table(rows: list[dict], counting: str) -> str:
     unit = "MACs" if counting == "macs" else "FLOPs"
-    base = {row["model"]: row["flops"] for row in rows if row["resolution"] == min(r["resolution"] for r in rows)}
-    lines = [f"| model | resolution | {unit} ×10^10 | growth vs lowest | paper ×10^10 | train memory GB (est.) | fits 32 GB | activations GB |",
-             "|---|---|---|---|---|---|---|---|"]
+    base = {
+        row["model"]: row["flops"] for row in rows if row["resolution"] == min(r["resolution"] for r in rows)
+    }
+    lines = [
+        f"| model | resolution | {unit} ×10^10 | growth vs lowest | paper ×10^10 | train memory GB (est.) | fits 32 GB | activations GB |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         paper = PAPER_FLOPS_1E10.get(r["model"], {}).get(r["resolution"])
         lines.append(
             f"| {r['model']} | {r['resolution']}² | {_e10(r['flops'], counting):.1f} | "
             f"{r['flops'] / base[r['model']]:.2f}× | {'' if paper is None else paper} | "
             f"{r['train_memory_gb']:.1f} | {'yes' if r['train_memory_gb'] <= PAPER_OOM['gpu_gb'] else 'no (OOM)'} | "
-            f"{r['activations_gb']:.1f} |")
+            f"{r['activations_gb']:.1f} |"
+        )
     return "\n".join(lines)
 
 
@@ -323,15 +408,32 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
         a.plot(x, [r["flops"] / 1e10 for r in rs], "o-", color=color, label=f"{kind} (ours, measured)")
         b.plot(x, [r["train_memory_gb"] for r in rs], "o-", color=color, label=f"{kind} (estimate)")
     px = sorted(PAPER_FLOPS_1E10["baseline"])
-    a.plot(px, [PAPER_FLOPS_1E10["baseline"][k] for k in px], "s--", color="tab:red", alpha=0.5,
-           label="baseline (paper)")
+    a.plot(
+        px,
+        [PAPER_FLOPS_1E10["baseline"][k] for k in px],
+        "s--",
+        color="tab:red",
+        alpha=0.5,
+        label="baseline (paper)",
+    )
     lo = PAPER_FLOPS_1E10["baseline"][224]
-    a.plot([224, 1000], [lo, lo * PAPER_GROWTH["hilmd"]], "s--", color="tab:blue", alpha=0.5,
-           label="HiLM-D (paper: 1.05×)")
+    a.plot(
+        [224, 1000],
+        [lo, lo * PAPER_GROWTH["hilmd"]],
+        "s--",
+        color="tab:blue",
+        alpha=0.5,
+        label="HiLM-D (paper: 1.05×)",
+    )
     a.set(xlabel="input resolution", ylabel=f"{unit} (×10^10)", title="(a) compute vs resolution")
     b.axhline(PAPER_OOM["gpu_gb"], color="gray", ls=":", label="32 GB V100")
-    b.axvline(PAPER_OOM["baseline_fits_up_to"], color="tab:red", ls=":", alpha=0.5,
-              label="paper: baseline OOM beyond 400²")
+    b.axvline(
+        PAPER_OOM["baseline_fits_up_to"],
+        color="tab:red",
+        ls=":",
+        alpha=0.5,
+        label="paper: baseline OOM beyond 400²",
+    )
     b.set(xlabel="input resolution", ylabel="training memory (GB)", title="(b) memory vs resolution")
     for ax in (a, b):
         ax.legend(fontsize=7)
@@ -344,10 +446,18 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
 def write_outputs(rows: list[dict], counting: str, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "resolution_cost.md").write_text(
-        markdown_table(rows, counting) + f"\n\nCounting: {counting}. Memory method: {MEMORY_METHOD}\n")
+        markdown_table(rows, counting) + f"\n\nCounting: {counting}. Memory method: {MEMORY_METHOD}\n"
+    )
     with open(out / "resolution_cost.csv", "w", newline="") as f:
-        fields = ["model", "resolution", "flops", "train_memory_gb", "weights_gb", "grads_optimizer_gb",
-                  "activations_gb"]
+        fields = [
+            "model",
+            "resolution",
+            "flops",
+            "train_memory_gb",
+            "weights_gb",
+            "grads_optimizer_gb",
+            "activations_gb",
+        ]
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
@@ -358,15 +468,29 @@ def write_outputs(rows: list[dict], counting: str, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilmd.profile", description=__doc__.split("\n")[0])
     p.add_argument("--resolutions", type=int, nargs="+", default=[224, 336, 400, 448, 672, 1000])
-    p.add_argument("--counting", choices=["flops", "macs"], default="flops",
-                   help="flops: 2 per multiply-add (default); macs: multiply-adds")
+    p.add_argument(
+        "--counting",
+        choices=["flops", "macs"],
+        default="flops",
+        help="flops: 2 per multiply-add (default); macs: multiply-adds",
+    )
     p.add_argument("--json", action="store_true", help="print only the JSON rows")
     p.add_argument("--out", type=Path, default=Path("results/profile"))
-    p.add_argument("--params", action="store_true", help="print trainable parameter counts per part at paper size")
-    p.add_argument("--text-tokens", type=int, default=PaperSize.text_tokens,
-                   help="prompt + answer tokens beside the 32 visual tokens")
-    p.add_argument("--hrs-encoder", default=PaperSize.hrs_encoder, choices=["resnet50", "resnet101", "hrs_resnet"],
-                   help="HRS encoder of the hilmd rows (Table HRES: ResNet-50)")
+    p.add_argument(
+        "--params", action="store_true", help="print trainable parameter counts per part at paper size"
+    )
+    p.add_argument(
+        "--text-tokens",
+        type=int,
+        default=PaperSize.text_tokens,
+        help="prompt + answer tokens beside the 32 visual tokens",
+    )
+    p.add_argument(
+        "--hrs-encoder",
+        default=PaperSize.hrs_encoder,
+        choices=["resnet50", "resnet101", "hrs_resnet"],
+        help="HRS encoder of the hilmd rows (Table HRES: ResNet-50)",
+    )
     args = p.parse_args(argv)
     size = PaperSize(text_tokens=args.text_tokens, hrs_encoder=args.hrs_encoder)
     if args.params:

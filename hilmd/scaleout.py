@@ -25,9 +25,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
-
 import lightning.pytorch as pl
+import torch
 from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.strategies import DDPStrategy, FSDPStrategy
 from torch import nn
@@ -38,14 +37,17 @@ PAPER_GLOBAL_BATCH = 64
 def accumulation_steps(global_batch: int, per_device_batch: int, world_size: int) -> int:
     """Micro-batches per optimizer step so that ``per_device_batch * world_size * k == global_batch``."""
     if global_batch <= 0 or per_device_batch <= 0 or world_size <= 0:
-        raise ValueError(f"global_batch={global_batch}, per_device_batch={per_device_batch} and "
-                         f"world_size={world_size} must be positive")
+        raise ValueError(
+            f"global_batch={global_batch}, per_device_batch={per_device_batch} and "
+            f"world_size={world_size} must be positive"
+        )
     per_step = per_device_batch * world_size
     if global_batch % per_step:
         raise ValueError(
             f"the global batch {global_batch} is not divisible by per-device batch {per_device_batch} x "
             f"{world_size} device(s) = {per_step}; choose data.init_args.batch_size and trainer.devices "
-            f"(x trainer.num_nodes) so that their product divides {global_batch}")
+            f"(x trainer.num_nodes) so that their product divides {global_batch}"
+        )
     return global_batch // per_step
 
 
@@ -56,8 +58,10 @@ def _train_batch_size(trainer: pl.Trainer) -> int:
     loader = trainer.fit_loop._data_source.dataloader()
     if getattr(loader, "batch_size", None):
         return int(loader.batch_size)
-    raise ValueError("GlobalBatch: cannot find the per-device batch size (no datamodule.batch_size, "
-                     "no DataLoader.batch_size)")
+    raise ValueError(
+        "GlobalBatch: cannot find the per-device batch size (no datamodule.batch_size, "
+        "no DataLoader.batch_size)"
+    )
 
 
 class GlobalBatch(Callback):
@@ -74,8 +78,10 @@ class GlobalBatch(Callback):
         per_device = self.per_device_batch or _train_batch_size(trainer)
         k = accumulation_steps(self.global_batch, per_device, trainer.world_size)
         if trainer.accumulate_grad_batches not in (1, k):
-            raise ValueError(f"trainer.accumulate_grad_batches={trainer.accumulate_grad_batches} contradicts the "
-                             f"global batch {self.global_batch} (which needs {k}); leave it at 1")
+            raise ValueError(
+                f"trainer.accumulate_grad_batches={trainer.accumulate_grad_batches} contradicts the "
+                f"global batch {self.global_batch} (which needs {k}); leave it at 1"
+            )
         trainer.accumulate_grad_batches = k
         self.accumulate = k
 
@@ -84,8 +90,10 @@ class GlobalBatch(Callback):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         if state_dict.get("global_batch") not in (None, self.global_batch):
-            raise ValueError(f"the checkpoint was trained with global batch {state_dict['global_batch']}, "
-                             f"this run asks for {self.global_batch}")
+            raise ValueError(
+                f"the checkpoint was trained with global batch {state_dict['global_batch']}, "
+                f"this run asks for {self.global_batch}"
+            )
 
 
 def synced_parameter_names(ddp_module: nn.Module) -> list[str]:
@@ -122,8 +130,13 @@ def transformer_block_classes() -> set[type[nn.Module]]:
     from transformers.models.llama import modeling_llama as llama
     from transformers.models.opt import modeling_opt as opt
 
-    return {b2.Blip2EncoderLayer, b2.Blip2QFormerLayer, clip.CLIPEncoderLayer, llama.LlamaDecoderLayer,
-            opt.OPTDecoderLayer}
+    return {
+        b2.Blip2EncoderLayer,
+        b2.Blip2QFormerLayer,
+        clip.CLIPEncoderLayer,
+        llama.LlamaDecoderLayer,
+        opt.OPTDecoderLayer,
+    }
 
 
 class HiLMDFSDPStrategy(FSDPStrategy):
@@ -146,12 +159,14 @@ class ResumableSampler(torch.utils.data.Sampler):
     sampler Lightning wraps would be reshuffled by its DistributedSamplerWrapper).
     """
 
-    def __init__(self, n: int, batch_size: int, shuffle: bool = True, seed: int = 0, order: list[int] | None = None):
+    def __init__(
+        self, n: int, batch_size: int, shuffle: bool = True, seed: int = 0, order: list[int] | None = None
+    ):
         self.n, self.batch_size, self.shuffle, self.seed = n, batch_size, shuffle, seed
         self.order = list(order) if order is not None else None
         self.epoch = 0
         self.rank, self.world_size = 0, 1
-        self._skip: tuple[int, int] | None = None   # (epoch, batches of this rank) to drop on the next pass
+        self._skip: tuple[int, int] | None = None  # (epoch, batches of this rank) to drop on the next pass
 
     def shard(self, rank: int, world_size: int) -> None:
         """Take every ``world_size``-th index from ``rank`` (DistributedSampler's split, no padding:
@@ -173,14 +188,14 @@ class ResumableSampler(torch.utils.data.Sampler):
         return torch.randperm(self.n, generator=g).tolist()
 
     def __iter__(self):
-        idx = self.indices(self.epoch)[self.rank::self.world_size]
+        idx = self.indices(self.epoch)[self.rank :: self.world_size]
         if self._skip is not None and self._skip[0] == self.epoch:
-            idx = idx[self._skip[1] * self.batch_size:]
+            idx = idx[self._skip[1] * self.batch_size :]
         self._skip = None
         return iter(idx)
 
     def __len__(self) -> int:
-        return len(self.indices(self.epoch)[self.rank::self.world_size])
+        return len(self.indices(self.epoch)[self.rank :: self.world_size])
 
 
 def _rng_state() -> dict[str, Any]:
@@ -189,8 +204,11 @@ def _rng_state() -> dict[str, Any]:
     import numpy as np
 
     np_state = np.random.get_state()
-    return {"torch": torch.get_rng_state(), "python": random.getstate(),
-            "numpy": [np_state[0], torch.from_numpy(np_state[1].astype("int64")), *np_state[2:]]}
+    return {
+        "torch": torch.get_rng_state(),
+        "python": random.getstate(),
+        "numpy": [np_state[0], torch.from_numpy(np_state[1].astype("int64")), *np_state[2:]],
+    }
 
 
 def _set_rng_state(state: dict[str, Any]) -> None:

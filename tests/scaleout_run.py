@@ -42,7 +42,13 @@ class Clips(Dataset):
         return self.n
 
     def __getitem__(self, i):
-        return {"video": self.video[i], "hr": self.hr[i], "caption": CAPTIONS[i % 2], "box": BOXES[i % 2], "id": i}
+        return {
+            "video": self.video[i],
+            "hr": self.hr[i],
+            "caption": CAPTIONS[i % 2],
+            "box": BOXES[i % 2],
+            "id": i,
+        }
 
 
 class Collate:
@@ -51,9 +57,15 @@ class Collate:
 
     def __call__(self, items):
         caps, boxes = [x["caption"] for x in items], [x["box"] for x in items]
-        return {"video": torch.stack([x["video"] for x in items]), "hr": torch.stack([x["hr"] for x in items]),
-                "box": torch.tensor(boxes), "has_box": torch.ones(len(items), dtype=torch.bool),
-                **self.tp(caps, boxes), "id": [x["id"] for x in items], "caption": caps}
+        return {
+            "video": torch.stack([x["video"] for x in items]),
+            "hr": torch.stack([x["hr"] for x in items]),
+            "box": torch.tensor(boxes),
+            "has_box": torch.ones(len(items), dtype=torch.bool),
+            **self.tp(caps, boxes),
+            "id": [x["id"] for x in items],
+            "caption": caps,
+        }
 
 
 class Record(Callback):
@@ -61,8 +73,15 @@ class Record(Callback):
         self.out, self.die, self.rows = out, die_after_step, []
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
-        self.rows.append({"step": trainer.global_step, "epoch": trainer.current_epoch, "batch_idx": batch_idx,
-                          "ids": batch["id"], "loss": float(outputs["loss"]) * trainer.accumulate_grad_batches})
+        self.rows.append(
+            {
+                "step": trainer.global_step,
+                "epoch": trainer.current_epoch,
+                "batch_idx": batch_idx,
+                "ids": batch["id"],
+                "loss": float(outputs["loss"]) * trainer.accumulate_grad_batches,
+            }
+        )
         path = self.out / f"rank{trainer.global_rank}_losses.json"
         old = json.loads(path.read_text()) if path.exists() else []
         path.write_text(json.dumps(old + [self.rows[-1]]))
@@ -70,7 +89,7 @@ class Record(Callback):
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
         # after optimizer step ``die`` and its checkpoint, in the middle of the next micro-batches
         if self.die is not None and trainer.global_step >= self.die:
-            os._exit(3)   # a hard kill: no teardown, no final checkpoint
+            os._exit(3)  # a hard kill: no teardown, no final checkpoint
 
 
 def main():
@@ -84,8 +103,12 @@ def main():
     p.add_argument("--ckpt-every", type=int, default=0)
     p.add_argument("--die-after-step", type=int, default=None)
     p.add_argument("--resume", type=str, default=None)
-    p.add_argument("--mirror-ranks", type=int, default=0,
-                   help="1 process: order the samples as R DDP ranks would see them, micro-batch by micro-batch")
+    p.add_argument(
+        "--mirror-ranks",
+        type=int,
+        default=0,
+        help="1 process: order the samples as R DDP ranks would see them, micro-batch by micro-batch",
+    )
     p.add_argument("--shuffle", action="store_true")
     p.add_argument("--lr", type=float, default=1e-2)
     p.add_argument("--p-adapters", type=int, default=2, help="a different value gives another model config")
@@ -93,8 +116,11 @@ def main():
     a.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
     torch.use_deterministic_algorithms(True)
-    model = tiny_model(seed=0, optim={"lr_mllm": a.lr, "lr_spatial": a.lr, "scheduler": "constant"},
-                       spatial={"num_p_adapters": a.p_adapters})
+    model = tiny_model(
+        seed=0,
+        optim={"lr_mllm": a.lr, "lr_spatial": a.lr, "scheduler": "constant"},
+        spatial={"num_p_adapters": a.p_adapters},
+    )
     if a.resume is None:
         torch.save({k: v.detach().clone() for k, v in model.state_dict().items()}, a.out / "init.pt")
     v = model.settings["vision"]
@@ -106,24 +132,45 @@ def main():
         # one another: rank 0's first, rank 1's first, ...
         R, B = a.mirror_ranks, a.batch_size
         per_rank = [list(range(r, a.samples, R)) for r in range(R)]
-        order = [i for j in range(0, a.samples // R, B) for r in range(R) for i in per_rank[r][j:j + B]]
+        order = [i for j in range(0, a.samples // R, B) for r in range(R) for i in per_rank[r][j : j + B]]
     sampler = ResumableSampler(a.samples, a.batch_size, shuffle=a.shuffle, seed=7, order=order)
-    loader = DataLoader(data, batch_size=a.batch_size, sampler=sampler, collate_fn=Collate(model.text_processor))
+    loader = DataLoader(
+        data, batch_size=a.batch_size, sampler=sampler, collate_fn=Collate(model.text_processor)
+    )
     callbacks = [GlobalBatch(a.global_batch), ResumableSampling(sampler), Record(a.out, a.die_after_step)]
     if a.ckpt_every:
-        callbacks.append(ModelCheckpoint(dirpath=a.out / "ckpt", every_n_train_steps=a.ckpt_every, save_top_k=-1,
-                                         filename="{step}", save_last=False))
+        callbacks.append(
+            ModelCheckpoint(
+                dirpath=a.out / "ckpt",
+                every_n_train_steps=a.ckpt_every,
+                save_top_k=-1,
+                filename="{step}",
+                save_last=False,
+            )
+        )
     trainer = pl.Trainer(
-        accelerator="cpu", devices=a.devices, strategy=HiLMDDDPStrategy() if a.devices > 1 else "auto", use_distributed_sampler=False,
-        max_steps=a.max_steps, max_epochs=-1, logger=False, enable_checkpointing=bool(a.ckpt_every),
-        enable_progress_bar=False, enable_model_summary=False, callbacks=callbacks, num_sanity_val_steps=0,
-        limit_val_batches=0, deterministic=True, default_root_dir=str(a.out),
+        accelerator="cpu",
+        devices=a.devices,
+        strategy=HiLMDDDPStrategy() if a.devices > 1 else "auto",
+        use_distributed_sampler=False,
+        max_steps=a.max_steps,
+        max_epochs=-1,
+        logger=False,
+        enable_checkpointing=bool(a.ckpt_every),
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=callbacks,
+        num_sanity_val_steps=0,
+        limit_val_batches=0,
+        deterministic=True,
+        default_root_dir=str(a.out),
     )
     trainer.fit(model, train_dataloaders=loader, ckpt_path=a.resume)
     if trainer.global_rank == 0:
         torch.save({k: v.detach().clone() for k, v in model.state_dict().items()}, a.out / "final.pt")
-        (a.out / "accumulate.json").write_text(json.dumps({"accumulate": trainer.accumulate_grad_batches,
-                                                           "world_size": trainer.world_size}))
+        (a.out / "accumulate.json").write_text(
+            json.dumps({"accumulate": trainer.accumulate_grad_batches, "world_size": trainer.world_size})
+        )
 
 
 if __name__ == "__main__":

@@ -58,7 +58,9 @@ def test_fused_attention_is_counted(where):
         assert stock.get_total_flops() == 0
         assert flops_of(F.scaled_dot_product_attention, qg, kg, vg) == 2 * 2 * 2 * 4 * 10 * 12 * 8
         q2 = torch.randn(2, 4, 12, 8)
-        assert flops_of(F.scaled_dot_product_attention, q2, k, v, is_causal=True) == 2 * 2 * 4 * 12 * 12 * (8 + 6)
+        assert flops_of(F.scaled_dot_product_attention, q2, k, v, is_causal=True) == 2 * 2 * 4 * 12 * 12 * (
+            8 + 6
+        )
 
 
 def test_attention_backward_cpu_matches_math_path():
@@ -91,8 +93,14 @@ def test_llama_attention_meta_equals_cpu():
     from transformers import LlamaConfig
     from transformers.models.llama.modeling_llama import LlamaModel
 
-    cfg = LlamaConfig(hidden_size=64, num_hidden_layers=1, num_attention_heads=4, num_key_value_heads=2,
-                      intermediate_size=96, vocab_size=50)
+    cfg = LlamaConfig(
+        hidden_size=64,
+        num_hidden_layers=1,
+        num_attention_heads=4,
+        num_key_value_heads=2,
+        intermediate_size=96,
+        vocab_size=50,
+    )
     torch.manual_seed(0)
     cpu = LlamaModel(cfg).eval()
     with torch.device("meta"):
@@ -101,9 +109,11 @@ def test_llama_attention_meta_equals_cpu():
     n_cpu = flops_of(lambda: cpu(inputs_embeds=torch.randn(1, T, 64)))
     n_meta = flops_of(lambda: meta(inputs_embeds=torch.randn(1, T, 64, device="meta")))
     kv = 64 // 4 * 2
-    by_hand = (2 * T * 64 * (64 + kv + kv + 64)  # q, k, v (GQA: 2 kv heads), o
-               + 2 * T * 64 * 96 * 3  # gate, up, down
-               + 2 * (2 * 4 * T * T * 16))  # scores + values, 4 query heads of 16
+    by_hand = (
+        2 * T * 64 * (64 + kv + kv + 64)  # q, k, v (GQA: 2 kv heads), o
+        + 2 * T * 64 * 96 * 3  # gate, up, down
+        + 2 * (2 * 4 * T * T * 16)
+    )  # scores + values, 4 query heads of 16
     assert n_cpu == n_meta == by_hand
 
 

@@ -78,7 +78,9 @@ def test_parameter_counts():
     assert frozen["st_adapters"] == size.vit["num_hidden_layers"] * st_one
     assert lora["all"] - frozen["all"] == lora["lora"] == 32 * 8 * 2 * (4096 + 4096)
     assert frozen["vision"] == frozen["llm"] == 0
-    assert 900e6 < c["frozen parts (total)"]["vision"] < 1.1e9 and 6.5e9 < c["frozen parts (total)"]["llm"] < 7e9
+    assert (
+        900e6 < c["frozen parts (total)"]["vision"] < 1.1e9 and 6.5e9 < c["frozen parts (total)"]["llm"] < 7e9
+    )
     # the profile's trainable set is the model's own declaration
     profiled = prof.build("hilmd", 224, size)
     assert sum(p.numel() for p in profiled.parameters() if p.requires_grad) == frozen["all"]

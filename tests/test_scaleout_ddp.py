@@ -29,8 +29,12 @@ def is_param(key: str) -> bool:
 
 
 def launch(out: Path, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(RUNNER), "--out", str(out), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(RUNNER), "--out", str(out), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def finish(proc: subprocess.Popen, timeout: float = 240) -> str:
@@ -54,15 +58,21 @@ def test_ddp_two_processes_equal_one_process(tmp_path):
     """Global batch 4: 1 process x batch 2 x accumulate 2 == 2 processes (gloo) x batch 2 x accumulate 1."""
     one, two = tmp_path / "one", tmp_path / "two"
     common = ["--global-batch", "4", "--batch-size", "2", "--samples", "8", "--max-steps", "2"]
-    procs = [launch(one, "--devices", "1", "--mirror-ranks", "2", *common), launch(two, "--devices", "2", *common)]
+    procs = [
+        launch(one, "--devices", "1", "--mirror-ranks", "2", *common),
+        launch(two, "--devices", "2", *common),
+    ]
     for p in procs:
         finish(p)
     assert json.loads((one / "accumulate.json").read_text()) == {"accumulate": 2, "world_size": 1}
     assert json.loads((two / "accumulate.json").read_text()) == {"accumulate": 1, "world_size": 2}
     # the same samples, micro-batch by micro-batch
     ids_one = [r["ids"] for r in json.loads((one / "rank0_losses.json").read_text())]
-    ids_two = [r["ids"] for f in ("rank0_losses.json", "rank1_losses.json")
-               for r in json.loads((two / f).read_text())]
+    ids_two = [
+        r["ids"]
+        for f in ("rank0_losses.json", "rank1_losses.json")
+        for r in json.loads((two / f).read_text())
+    ]
     assert sorted(map(tuple, ids_one)) == sorted(map(tuple, ids_two))
     # the same loss at both optimizer steps (the second one after the first update)
     l1, l2 = step_losses(one), step_losses(two)
@@ -80,3 +90,30 @@ def test_ddp_two_processes_equal_one_process(tmp_path):
     diff = norm(w1[k] - w2[k] for k in keys)
     assert moved > 0.1, moved
     assert diff < 1e-2 * moved, (diff, moved)
+
+
+@pytest.mark.parametrize("name", ["default", "ddp", "fsdp"])
+def test_trainer_configs_instantiate(name):
+    import yaml
+    from jsonargparse import ArgumentParser
+    from lightning.pytorch import Trainer
+
+    from hilmd.scaleout import GlobalBatch, HiLMDDDPStrategy, HiLMDFSDPStrategy
+
+    cfg = yaml.safe_load((Path(__file__).parents[1] / "configs" / "trainer" / f"{name}.yaml").read_text())[
+        "trainer"
+    ]
+    if name != "default":
+        assert cfg["precision"] == "bf16-mixed"
+    cfg.update(accelerator="cpu", devices=1 if name == "default" else 2)  # no GPU here
+    parser = ArgumentParser()
+    parser.add_class_arguments(Trainer, "trainer", fail_untyped=False)
+    trainer = parser.instantiate_classes(parser.parse_object({"trainer": cfg})).trainer
+    assert any(isinstance(c, GlobalBatch) and c.global_batch == 64 for c in trainer.callbacks)
+    expected = {"ddp": HiLMDDDPStrategy, "fsdp": HiLMDFSDPStrategy}.get(name)
+    if expected:
+        assert isinstance(trainer.strategy, expected)
+    if name == "ddp":
+        assert trainer.strategy._ddp_kwargs.get("find_unused_parameters") is False
+    if name == "fsdp":
+        assert trainer.strategy.kwargs.get("use_orig_params") is True

@@ -12,13 +12,30 @@ import torch
 RUNNER = Path(__file__).with_name("scaleout_run.py")
 # 12 samples, micro-batch 2, global batch 4 -> accumulate 2, 3 optimizer steps an epoch, shuffled;
 # 7 steps: the resumed run finishes epoch 1 and crosses into epoch 2
-COMMON = ["--devices", "1", "--global-batch", "4", "--batch-size", "2", "--samples", "12", "--shuffle",
-          "--max-steps", "7", "--ckpt-every", "2"]
+COMMON = [
+    "--devices",
+    "1",
+    "--global-batch",
+    "4",
+    "--batch-size",
+    "2",
+    "--samples",
+    "12",
+    "--shuffle",
+    "--max-steps",
+    "7",
+    "--ckpt-every",
+    "2",
+]
 
 
 def launch(out: Path, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(RUNNER), "--out", str(out), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(RUNNER), "--out", str(out), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def rows(out: Path) -> list[dict]:
@@ -31,9 +48,9 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(tmp_path):
     procs = [launch(full, *COMMON), launch(killed, *COMMON, "--die-after-step", "4")]
     outs = [p.communicate(timeout=300)[0] for p in procs]
     assert procs[0].returncode == 0, outs[0][-3000:]
-    assert procs[1].returncode == 3, outs[1][-3000:]          # killed hard, after optimizer step 4
+    assert procs[1].returncode == 3, outs[1][-3000:]  # killed hard, after optimizer step 4
     assert not (killed / "final.pt").exists()
-    ckpt = killed / "ckpt" / "step=4.ckpt"                      # step 4 = mid-epoch 1 (steps 4, 5, 6)
+    ckpt = killed / "ckpt" / "step=4.ckpt"  # step 4 = mid-epoch 1 (steps 4, 5, 6)
     assert ckpt.exists(), sorted(p.name for p in (killed / "ckpt").iterdir())
 
     # the checkpoint holds tensors and plain containers only, and only trainable weights
@@ -41,7 +58,9 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(tmp_path):
     assert state["global_step"] == 4 and state["epoch"] == 1
     full_init = torch.load(full / "init.pt", weights_only=True)
     assert set(state["state_dict"]) == set(full_init)
-    assert not any(k.startswith(("vision.vit.", "llm.model.")) and "lora" not in k for k in state["state_dict"])
+    assert not any(
+        k.startswith(("vision.vit.", "llm.model.")) and "lora" not in k for k in state["state_dict"]
+    )
 
     resumed_out = tmp_path / "resumed"
     mismatch_out = tmp_path / "mismatch"
@@ -60,7 +79,7 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(tmp_path):
     # same batches and losses after the resume point
     rf = {(r["epoch"], r["batch_idx"]): r for r in rows(full)}
     rr = rows(resumed_out)
-    assert rr and rr[0]["epoch"] == 1 and rr[0]["batch_idx"] == 2   # the 3rd micro-batch of epoch 1
+    assert rr and rr[0]["epoch"] == 1 and rr[0]["batch_idx"] == 2  # the 3rd micro-batch of epoch 1
     for r in rr:
         f = rf[r["epoch"], r["batch_idx"]]
         assert (r["ids"], r["loss"]) == (f["ids"], f["loss"])

@@ -1,0 +1,32 @@
+# 8 GPUs, one node, DDP (the paper: 8 x V100, global batch 64). Compose after the model and data
+# configs: --config configs/hilmd.yaml --config configs/data/drama.yaml --config configs/trainer/ddp.yaml
+# * bf16-mixed: frozen weights may be loaded in bf16/fp16 (model.init_args.llm.dtype), the
+#   trainable ones stay fp32 with fp32 AdamW states. (V100s have no bf16: use 16-mixed there.)
+# * frozen modules are outside the gradient sync: HiLMD gives them requires_grad=False, DDP buckets
+#   only parameters that require grad, and HiLMDDDPStrategy checks it after wrapping;
+#   find_unused_parameters stays false (an ablation that is off builds nothing).
+# * accumulation: 64 / (data.init_args.batch_size x 8); batch_size 8 -> 1, 4 -> 2, 2 -> 4.
+# * ViT activation checkpointing is a model key: model.init_args.vision.gradient_checkpointing: true
+#   (see docs/profile.md: the baseline at >= 448^2 needs it on a 32 GB card).
+trainer:
+  accelerator: gpu
+  devices: 8
+  num_nodes: 1
+  precision: bf16-mixed
+  accumulate_grad_batches: 1
+  sync_batchnorm: false               # the HRS encoder's BatchNorm sees the per-GPU batch
+  use_distributed_sampler: true
+  strategy:
+    class_path: hilmd.scaleout.HiLMDDDPStrategy
+    init_args:
+      find_unused_parameters: false
+  callbacks:
+    - class_path: hilmd.scaleout.GlobalBatch
+      init_args:
+        global_batch: 64
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        every_n_train_steps: 500
+        save_last: true
+        save_top_k: -1
+        filename: "{epoch}-{step}"
