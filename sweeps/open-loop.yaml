@@ -25,6 +25,6 @@ command:
   - --config
   - configs/data/trajectory.yaml
   - --config
-  - configs/scale/paper.yaml
+  - configs/scale/paper-trajectory.yaml
   - --test_after_fit=true
   - ${args}

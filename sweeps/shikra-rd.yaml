@@ -27,6 +27,6 @@ command:
   - --config
   - configs/data/shikra_rd.yaml
   - --config
-  - configs/scale/paper.yaml
+  - configs/scale/paper-shikra.yaml
   - --test_after_fit=true
   - ${args}

@@ -337,12 +337,6 @@ def test_every_cell_resolves_against_the_config_schema(path, cli_parser, tmp_pat
             assert got == value or str(got) == str(value), (path.name, cell.label, key, got, value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="configs/scale/{smoke,tiny}.yaml set data.class_path: hilmd.data.DramaRolispDataModule and are composed "
-    "last, so the Shikra-RD / trajectory sweeps would silently run on DRAMA at those scales (lead: overlays should "
-    "set sizes only, or these sweeps need per-scale data configs). Remove this marker once fixed.",
-)
 @pytest.mark.parametrize("name", ["shikra-rd", "open-loop"])
 def test_cells_keep_their_sweeps_data_module(name, cli_parser, monkeypatch):
     monkeypatch.chdir(ROOT)
@@ -354,5 +348,5 @@ def test_cells_keep_their_sweeps_data_module(name, cli_parser, monkeypatch):
     )
     for scale in ("smoke", "tiny"):
         cell = sweep.cells(scale, [0])[0]
-        cfg = cli_parser.parse_args(cell.cli_args(f"configs/scale/{scale}.yaml"))
+        cfg = cli_parser.parse_args(cell.cli_args(sweep.scale_config(scale)))
         assert cfg["fit"]["data"]["class_path"] == wanted, (scale, cfg["fit"]["data"]["class_path"])

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hilmd.sweeps.spec import SCALE_CONFIG, Cell, Sweep
+from hilmd.sweeps.spec import Cell, Sweep
 
 CLI_ENV = "HILMD_SWEEP_CLI"  # a command prefix replacing `python -m hilmd.cli` (tests use a fake CLI)
 STDERR_TAIL = 4000
@@ -153,7 +153,7 @@ def run_cell(
     cell_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("test_metrics.json", "val_metrics.json"):
         (cell_dir / stale).unlink(missing_ok=True)
-    args = cell.cli_args(SCALE_CONFIG.format(scale=cell.scale))
+    args = cell.cli_args(sweep.scale_config(cell.scale))
     args += [
         f"--run_dir={cell_dir}",
         f"--seed_everything={cell.seed}",
@@ -290,7 +290,7 @@ def run_sweep(
             state = "done" if is_done(sweep_out / cell.dirname) else "todo"
             log(
                 f"[{i}/{len(cells)}] {cell.label} seed {cell.seed} ({state}): "
-                f"{shlex.join([*cli, *cell.cli_args(SCALE_CONFIG.format(scale=scale))])}"
+                f"{shlex.join([*cli, *cell.cli_args(sweep.scale_config(scale))])}"
             )
         return run
     if not cells:

@@ -204,11 +204,12 @@ class Cell:
     def dirname(self) -> str:
         return f"{slug(self.label)}-seed{self.seed}-{self.key}"
 
-    def cli_args(self, scale_config: str) -> list[str]:
+    def cli_args(self, scale_config: str | list[str]) -> list[str]:
         args = ["fit"]
         for f in self.config_files:
             args += ["--config", f]
-        args += ["--config", scale_config]
+        for f in [scale_config] if isinstance(scale_config, str) else scale_config:
+            args += ["--config", f]
         args += list(self.flags)
         args += [f"--{k}={format_value(v)}" for k, v in self.overrides.items()]
         return args
@@ -224,6 +225,15 @@ class Sweep:
     rows: list[Row]
     base_configs: list[str]
     flags: list[str]
+    scale_suffix: str = ""  # "-shikra" when the command names configs/scale/paper-shikra.yaml
+
+    def scale_config(self, scale: str) -> list[str]:
+        """The overlays of ``scale``: ``configs/scale/<scale>.yaml`` (model, trainer, DRAMA data), then,
+        for a sweep on another data family, ``configs/scale/<scale>-<family>.yaml`` (its data)."""
+        files = [f"configs/scale/{scale}.yaml"]
+        if self.scale_suffix:
+            files.append(f"configs/scale/{scale}{self.scale_suffix}.yaml")
+        return files
 
     @property
     def columns(self) -> list[dict[str, Any]]:
@@ -341,7 +351,16 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         for r in paper.get("rows", [])
     ]
     base_configs, flags = parse_command(config["command"])
-    return Sweep(name, path, root, config, paper, rows, base_configs, flags)
+    return Sweep(name, path, root, config, paper, rows, base_configs, flags, scale_suffix(config["command"]))
+
+
+def scale_suffix(command: list) -> str:
+    """The data-family suffix of the command's scale overlay (``paper-shikra.yaml`` -> ``-shikra``)."""
+    for w in (str(w).split("=", 1)[-1] for w in command):
+        m = re.search(r"(?:^|/)configs/scale/[^/-]+(-[^/]+)?\.ya?ml$", w)
+        if m:
+            return m.group(1) or ""
+    return ""
 
 
 def parse_command(command: list) -> tuple[list[str], list[str]]:

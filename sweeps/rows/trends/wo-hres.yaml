@@ -1,0 +1,3 @@
+# w/o HRES (tab:eachmodule b): the HR frame enters only as linear patch embeddings, no CNN hierarchy.
+model.init_args.vision.st_adapter: false
+model.init_args.spatial.encoder: none
