@@ -54,12 +54,14 @@ rows:
     paper: {}
 scale_values:
   smoke:
+    model.init_args.vision.input_size: {224: 32, 400: 32, 672: 64, 1000: 64}
     data.init_args.video_size: {224: 32, 400: 32, 672: 64, 1000: 64}
     data.init_args.hr_size: {224: 32, 400: 32, 672: 64, 1000: 64}
   tiny:
+    model.init_args.vision.input_size: {224: 64, 400: 96, 672: 160, 1000: 256}
     data.init_args.video_size: {224: 64, 400: 96, 672: 160, 1000: 256}
     data.init_args.hr_size: {224: 64, 400: 96, 672: 160, 1000: 256}
 notes:
   - "Resolutions 224, 400, 672, 1000 are chosen here: the text names 224^2, 400^2 (the baseline's OOM limit) and 1000^2; the figure's other ticks are not in the source."
   - "The text: baseline FLOPs grow from 156.9 to 2040.2 (x 1e10, '13 times') from 224^2 to 1000^2; ours grow 1.05 times; the baseline is OOM above 400^2 (paper: oom true), so its 672^2 and 1000^2 B4 / mIoU do not exist in the paper (the 1000^2 FLOPs are computed, not run)."
-  - "The baseline rows feed the whole video at the row's resolution: the vision tower must interpolate its position embeddings for frames other than its image_size (hilmd/model/vision.py rejects them at the time of writing), otherwise those cells fail and are recorded as failed; the Ours rows change only the HR frame."
+  - "The baseline rows feed the whole video at the row's resolution: the vision tower must interpolate its position embeddings for frames other than its image_size (model.init_args.vision.input_size); the Ours rows change only the HR frame."

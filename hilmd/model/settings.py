@@ -23,6 +23,7 @@ class VisionSettings:
     st_adapter_dim: int = 384                   # bottleneck width r (official ST-Adapter: 384)
     st_kernel_t: int = 3                        # temporal kernel of the depth-wise Conv3d
     pool_tokens: int | None = None              # visual tokens per frame to the LLM (square; null = all)
+    input_size: int | None = None               # frame size the ViT runs at (null: its own; else interpolated)
 
 
 @dataclass

@@ -58,14 +58,18 @@ class TemporalStream(nn.Module):
         st_kernel_t: int = 3,
         p_adapters: dict[int, PAdapter] | None = None,
         pool_tokens: int | None = None,
+        input_size: int | None = None,
     ):
         super().__init__()
         self.vit = vit
         self.kind = kind
         cfg = vit.config
         self.dim = cfg.hidden_size
-        self.grid = cfg.image_size // cfg.patch_size
-        self.image_size = cfg.image_size
+        # input_size: the frame size the ViT runs at; another size than the tower's own interpolates
+        # its position embeddings (the baseline fed a higher-resolution video, Fig. compare).
+        self.image_size = int(input_size or cfg.image_size)
+        self.interpolate = self.image_size != cfg.image_size
+        self.grid = self.image_size // cfg.patch_size
         layers = vit.encoder.layers
         n_blocks = len(layers)
         self.num_frames = num_frames if st_adapter else 1
@@ -139,7 +143,8 @@ class TemporalStream(nn.Module):
         x = (frames.flatten(0, 1) - self.mean) / self.std
         self._spatial = spatial
         try:
-            out = self.vit(pixel_values=x).last_hidden_state                  # BL x (1 + G^2) x C
+            kw = {"interpolate_pos_encoding": True} if self.interpolate else {}
+            out = self.vit(pixel_values=x, **kw).last_hidden_state            # BL x (1 + G^2) x C
         finally:
             self._spatial = None
         if self.kind == "clip":   # CLIPVisionModel applies its final LayerNorm to CLS only

@@ -2,3 +2,4 @@
 model.init_args.vision.st_adapter: true
 model.init_args.spatial.enabled: false
 data.init_args.video_size: 224
+model.init_args.vision.input_size: 224  # the ViT runs at 224^2 (interpolated position embeddings)
