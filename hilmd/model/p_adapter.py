@@ -33,8 +33,14 @@ class PAdapter(nn.Module):
             raise ValueError(f"P-Adapter: {bl} frames do not split into {b} clips")
         assert d == self.norm_i.normalized_shape[0], (d, self.norm_i.normalized_shape)
         assert c == self.norm_v.normalized_shape[0], (c, self.norm_v.normalized_shape)
-        kv = self.norm_i(spatial).repeat_interleave(bl // b, dim=0)       # BL x N_sp x D_s
-        out, _ = self.attn(self.norm_v(v), kv, kv, need_weights=False)
+        # Every query attends to its own clip's keys independently, so the L frames of a clip can
+        # share one attention call: queries B x (L*N) x C against B x N_sp keys. This is the same
+        # result as repeating I for each frame, with the K/V projections computed once per clip.
+        n = v.shape[1]
+        kv = self.norm_i(spatial)                                           # B x N_sp x D_s
+        q = self.norm_v(v).reshape(b, (bl // b) * n, c)                     # B x (L*N) x C
+        out, _ = self.attn(q, kv, kv, need_weights=False)
+        out = out.reshape(bl, n, c)
         if self.alpha is None:
             return v + out
         return v + self.alpha * out
