@@ -111,3 +111,11 @@ tune-workers: install ## WORKERS local tune processes sharing one study (journal
 	  $(PY) -m hilmd.tune --scale $(SCALE) --n-trials $(TRIALS) --study-name $(STUDY) \
 	    --storage $(or $(STORAGE),journal:results/optuna/$(STUDY).journal) $(TUNE_ARGS) & pids="$$pids $$!"; \
 	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status
+
+.PHONY: table-trends
+table-trends: install ## the paper's findings side by side (HRS, detector, HR frame, alpha, video); use SEEDS=3
+	$(call hilmd_sweep,trends)
+
+.PHONY: report
+report: install ## docs/results.md from the finished sweeps' records under results/ (never typed by hand)
+	$(PY) -m hilmd.report --results $(SWEEP_OUT)
