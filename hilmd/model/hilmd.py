@@ -146,7 +146,8 @@ class HiLMD(L.LightningModule):
         # -- temporal reasoning stream: frozen ViT + ST-Adapters (+ P-Adapters) -------------------
         self.vision = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter,
                                      vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
-                                     p_adapters, vision.pool_tokens, vision.input_size)
+                                     p_adapters, vision.pool_tokens, vision.input_size,
+                                     vision.gradient_checkpointing)
 
         # -- projection ---------------------------------------------------------------------------
         if projection.type == "linear":

@@ -24,6 +24,7 @@ class VisionSettings:
     st_kernel_t: int = 3                        # temporal kernel of the depth-wise Conv3d
     pool_tokens: int | None = None              # visual tokens per frame to the LLM (square; null = all)
     input_size: int | None = None               # frame size the ViT runs at (null: its own; else interpolated)
+    gradient_checkpointing: bool = False        # recompute the frozen ViT blocks in backward (memory for time)
 
 
 @dataclass

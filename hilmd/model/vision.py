@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+import torch.utils.checkpoint
 from torch import nn
 
 from .p_adapter import PAdapter
@@ -46,6 +47,15 @@ def build_vit(kind: str, config: dict | None = None, pretrained: str | None = No
     raise ValueError(f"unknown vision.kind {kind!r}: clip | blip2")
 
 
+def _checkpointed(forward):
+    def run(*args, **kwargs):
+        if torch.is_grad_enabled():
+            return torch.utils.checkpoint.checkpoint(forward, *args, use_reentrant=False, **kwargs)
+        return forward(*args, **kwargs)
+
+    return run
+
+
 class TemporalStream(nn.Module):
     def __init__(
         self,
@@ -59,6 +69,7 @@ class TemporalStream(nn.Module):
         p_adapters: dict[int, PAdapter] | None = None,
         pool_tokens: int | None = None,
         input_size: int | None = None,
+        gradient_checkpointing: bool = False,
     ):
         super().__init__()
         self.vit = vit
@@ -99,6 +110,13 @@ class TemporalStream(nn.Module):
         self.register_buffer("mean", torch.tensor(CLIP_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(CLIP_STD).view(1, 3, 1, 1), persistent=False)
         self._spatial: torch.Tensor | None = None
+        if gradient_checkpointing:
+            # Recompute each frozen ViT block in the backward pass instead of storing its activations.
+            # The blocks' forward is wrapped; the adapters run in the module hooks, outside the
+            # checkpoint, so they keep their activations and see I as usual. (transformers' own
+            # switch acts only in training mode, and the frozen ViT stays in eval mode.)
+            for layer in layers:
+                layer.forward = _checkpointed(layer.forward)
         for b in range(n_blocks):
             if self.st_adapters is not None and str(b) in self.st_adapters:
                 layers[b].register_forward_pre_hook(self._st_hook(str(b)), with_kwargs=True)
