@@ -17,7 +17,7 @@ driving world (never on the benchmark's own clips: stage 0 renders its own, from
 
 Everything is saved with ``save_pretrained`` and loaded by the model with ``from_pretrained`` --
 the same code path as real checkpoints. The folder name carries the recipe version
-(``artifacts/tiny-v1``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
+(``artifacts/tiny-v2``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
 finished folder is reused (cached) unless ``--force``.
 
 ``python -m hilmd.artifacts [--out artifacts] [--force]`` (``make artifacts``).
@@ -39,7 +39,7 @@ import numpy as np
 
 from hilmd.env import project_root, setup_environment
 
-RECIPE_VERSION = "tiny-v1"
+RECIPE_VERSION = "tiny-v2"
 
 
 @dataclass
@@ -56,8 +56,8 @@ class Stage0Recipe:
     llm: dict = field(default_factory=lambda: dict(
         hidden_size=256, intermediate_size=688, num_hidden_layers=4, num_attention_heads=4,
         num_key_value_heads=4, max_position_embeddings=512, rms_norm_eps=1e-5, tie_word_embeddings=True))
-    llm_steps: int = 700
-    llm_batch: int = 32
+    llm_steps: int = 400
+    llm_batch: int = 16
     llm_lr: float = 2e-3
     clip_vision: dict = field(default_factory=lambda: dict(
         hidden_size=128, intermediate_size=512, num_hidden_layers=4, num_attention_heads=4,
@@ -65,10 +65,10 @@ class Stage0Recipe:
     clip_text: dict = field(default_factory=lambda: dict(
         hidden_size=128, intermediate_size=512, num_hidden_layers=2, num_attention_heads=4,
         max_position_embeddings=32))
-    clip_steps: int = 500
-    clip_batch: int = 128
+    clip_steps: int = 300
+    clip_batch: int = 64
     clip_lr: float = 1e-3
-    backbone_steps: int = 250
+    backbone_steps: int = 150
     backbone_batch: int = 64
     backbone_lr: float = 2e-3
     resnet50: dict = field(default_factory=lambda: dict(
@@ -110,7 +110,7 @@ def render_world(recipe: Stage0Recipe, progress: bool = True):
 
     cfg = GenConfig(clips=recipe.clips, seed=recipe.seed, width=recipe.width, height=recipe.height,
                     frames=recipe.frames, invalid_fraction=0.0)
-    images, descriptions, crops, crop_labels, answers, trajectories = [], [], [], [], [], []
+    images, descriptions, crops, crop_labels, answers, trajectories, scenes = [], [], [], [], [], [], []
     kinds = ["car", "van", "truck", "bus", "pedestrian", "cyclist", "cone", "traffic light"]
     s = recipe.image_size
     for i in tqdm(range(recipe.clips), desc="stage 0: rendering", disable=not progress, mininterval=2):
@@ -122,6 +122,13 @@ def render_world(recipe: Stage0Recipe, progress: bool = True):
         answers[-1] = (answers[-1], [box[0] / cfg.width, box[1] / cfg.height, box[2] / cfg.width,
                                      box[3] / cfg.height])
         trajectories.append(line["ego"]["future"])
+        scene = []
+        for a in line["agents"]:
+            b = a["boxes"][-1]
+            if b is not None and (b[2] - b[0]) * (b[3] - b[1]) >= 4.0:
+                scene.append(f"{_describe(a, b, cfg.width, cfg.height)} {a['motion'].replace('_', ' ')}")
+        rng_desc = np.random.default_rng([recipe.seed, i, 1])
+        scenes.append("; ".join(scene[j] for j in rng_desc.permutation(len(scene))) if scene else "empty road")
         for k in (0, len(frames) // 2, len(frames) - 1):
             rgb = cv2.cvtColor(frames[k], cv2.COLOR_BGR2RGB)
             images.append(cv2.resize(rgb, (s, s), interpolation=cv2.INTER_AREA))
@@ -142,24 +149,43 @@ def render_world(recipe: Stage0Recipe, progress: bool = True):
             descriptions.append(descs or ["an empty road"])
     return {
         "images": np.stack(images), "descriptions": descriptions, "crops": np.stack(crops),
-        "crop_labels": np.array(crop_labels), "answers": answers, "trajectories": trajectories,
+        "crop_labels": np.array(crop_labels), "answers": answers, "trajectories": trajectories, "scenes": scenes,
         "num_classes": len(kinds),
     }
 
 
-def corpus(world: dict) -> list[str]:
-    """The LM's training texts: full conversations in the MiniGPT-4 template, without images."""
-    from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE, BoxText
+def corpus(world: dict) -> list[tuple[str, str, str]]:
+    """The LM's training conversations: (image-slot text, prompt, answer).
+
+    The image slot -- where the model later puts its visual tokens -- holds a text description of
+    the scene's objects and how they move, so the LM learns to read the slot to answer (the
+    stand-in for a pre-aligned MLLM that grounds its answers in what it is shown). Conversations
+    are tokenized exactly as :class:`hilmd.text.TextProcessor` tokenizes them (see ``encode``).
+    """
+    from hilmd.text import DEFAULT_PROMPT, BoxText
 
     box_text = BoxText()
-    head = DEFAULT_TEMPLATE.format(image="", prompt=DEFAULT_PROMPT)
-    traj_head = DEFAULT_TEMPLATE.format(image="", prompt="What are the future trajectories of the ego-car?")
-    texts = []
-    for (answer, box), traj in zip(world["answers"], world["trajectories"], strict=True):
-        texts.append(head + answer)
-        texts.append(head + box_text.append(answer, box))
-        texts.append(traj_head + ", ".join(f"({x:.2f}, {y:.2f})" for x, y in traj))
-    return texts
+    traj_q = "What are the future trajectories of the ego-car?"
+    out = []
+    for (answer, box), traj, scene in zip(world["answers"], world["trajectories"], world["scenes"], strict=True):
+        out.append((scene, DEFAULT_PROMPT, answer))
+        out.append((scene, DEFAULT_PROMPT, box_text.append(answer, box)))
+        out.append((scene, traj_q, ", ".join(f"({x:.2f}, {y:.2f})" for x, y in traj)))
+    return out
+
+
+def encode(tokenizer, slot: str, prompt: str, answer: str) -> list[int]:
+    """Token ids of one conversation, split where the TextProcessor splits it: the template's text
+    before the visual placeholders, the slot, the text after them, then the answer and eos --
+    so that the frozen LM later sees the token boundaries it was trained on."""
+    from hilmd.text import DEFAULT_TEMPLATE
+
+    before, after = DEFAULT_TEMPLATE.split("{image}")
+    ids = list(tokenizer(before)["input_ids"])
+    ids += tokenizer(" " + slot + " ", add_special_tokens=False)["input_ids"]
+    ids += tokenizer(after.format(prompt=prompt), add_special_tokens=False)["input_ids"]
+    ids += tokenizer(answer, add_special_tokens=False)["input_ids"] + [tokenizer.eos_token_id]
+    return ids
 
 
 # ------------------------------------------------------------------------------------------
@@ -198,7 +224,7 @@ def _cosine(step: int, total: int, warmup: int = 20) -> float:
     return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
 
 
-def train_llm(texts: list[str], tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
+def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
     import torch
     from transformers import LlamaConfig, LlamaForCausalLM
 
@@ -206,7 +232,7 @@ def train_llm(texts: list[str], tokenizer, recipe: Stage0Recipe, out: Path, log)
     cfg = LlamaConfig(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                       eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, **recipe.llm)
     model = LlamaForCausalLM(cfg)
-    enc = [tokenizer(t)["input_ids"] + [tokenizer.eos_token_id] for t in texts]
+    enc = [encode(tokenizer, *c) for c in conversations]
     opt = torch.optim.AdamW(model.parameters(), lr=recipe.llm_lr, weight_decay=0.01, betas=(0.9, 0.98))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _cosine(s, recipe.llm_steps))
     model.train()
@@ -359,14 +385,15 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
     t0 = time.perf_counter()
     world = render_world(recipe, progress)
     record["times_s"]["render"] = time.perf_counter() - t0
-    texts = corpus(world)
+    conversations = corpus(world)
+    texts = [" ".join(c) for c in conversations]
     clip_texts = [" and ".join(d) for d in world["descriptions"]]
 
     t = time.perf_counter()
     tokenizer = train_tokenizer(texts, clip_texts, recipe.vocab_size, tmp / "tokenizer")
     record["times_s"]["tokenizer"] = time.perf_counter() - t
     record["results"]["tokenizer"] = {"vocab_size": len(tokenizer)}
-    for name, fn in (("llm", lambda p: train_llm(texts, tokenizer, recipe, p, log)),
+    for name, fn in (("llm", lambda p: train_llm(conversations, tokenizer, recipe, p, log)),
                      ("clip", lambda p: train_clip(world, tokenizer, recipe, p, log)),
                      ("resnet50", lambda p: train_backbone("resnet50", world, recipe, p, log)),
                      ("vit_b", lambda p: train_backbone("vit_b", world, recipe, p, log))):

@@ -25,7 +25,7 @@ MINI = dict(clips=16, llm_steps=3, clip_steps=3, backbone_steps=2, clip_batch=16
 
 @pytest.fixture(scope="module")
 def mini_artifacts(tmp_path_factory):
-    out = tmp_path_factory.mktemp("stage0") / "tiny-v1"
+    out = tmp_path_factory.mktemp("stage0") / "tiny-v2"
     record = build(out, Stage0Recipe(**MINI), progress=False)
     return out, record
 
@@ -35,7 +35,7 @@ def test_stage0_writes_every_artifact_with_its_record(mini_artifacts):
     for name in ("tokenizer", "llm", "clip", "clip_vision", "resnet50", "vit_b"):
         assert (out / name).is_dir(), name
     saved = json.loads((out / "stage0.json").read_text())
-    assert saved["recipe"]["version"] == "tiny-v1" and saved["recipe"]["clips"] == 16
+    assert saved["recipe"]["version"] == "tiny-v2" and saved["recipe"]["clips"] == 16
     assert set(saved["times_s"]) >= {"render", "tokenizer", "llm", "clip", "resnet50", "vit_b", "total"}
     assert not out.with_name(out.name + ".partial").exists()
 
@@ -52,7 +52,7 @@ def test_tokenizer_round_trips_rolisp_text(mini_artifacts):
 
 def test_stage0_is_deterministic(mini_artifacts, tmp_path):
     out, _ = mini_artifacts
-    again = tmp_path / "tiny-v1"
+    again = tmp_path / "tiny-v2"
     build(again, Stage0Recipe(**MINI), progress=False)
     from safetensors.torch import load_file
 
@@ -96,3 +96,23 @@ def test_ensure_artifacts_is_cached(mini_artifacts, monkeypatch):
     assert ensure_artifacts("tiny", out.parent) == out
     assert calls == []  # stage0.json present: nothing rebuilt
     assert ensure_artifacts("smoke", out.parent) is None
+
+
+def test_lm_conversations_have_the_text_processors_token_boundaries(mini_artifacts):
+    """The frozen LM must later see the token boundaries it was trained on: the template's text is
+    split around the visual slot exactly as the TextProcessor splits it around its placeholders."""
+    from transformers import AutoTokenizer
+
+    from hilmd.artifacts import encode
+    from hilmd.text import DEFAULT_PROMPT, IMAGE_TOKEN, TextProcessor
+
+    tok = AutoTokenizer.from_pretrained(mini_artifacts[0] / "tokenizer")
+    answer = "there is red car cutting into the ego lane. The ego car may move straight ahead. Please need to halt."
+    lm = encode(tok, "red car on the left near cutting in", DEFAULT_PROMPT, answer)
+    tp = TextProcessor(tok, num_visual_tokens=3)
+    enc = tp.encode(answer)
+    image_id = tok.convert_tokens_to_ids(IMAGE_TOKEN)
+    first = enc.input_ids.index(image_id)
+    before, after = enc.input_ids[:first], enc.input_ids[first + 3:]
+    slot = tok(" red car on the left near cutting in ", add_special_tokens=False)["input_ids"]
+    assert lm == before + slot + after

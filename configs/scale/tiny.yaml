@@ -1,5 +1,5 @@
 # Scale "tiny" (the default of `make table-*`): the synthetic DRAMA-format benchmark (DESIGN §4)
-# and the tiny substitutes pretrained offline by stage 0 (`make artifacts`, artifacts/tiny-v1):
+# and the tiny substitutes pretrained offline by stage 0 (`make artifacts`, artifacts/tiny-v2):
 # a tiny CLIP vision tower (4 blocks, 128 wide, 64² frames, 8² patches), a tiny Llama (4 layers,
 # 256 wide) with its own BPE tokenizer, tiny ResNet-50 / ViT-B backbones for Table HRES.
 # Sized so that one run of the full HiLM-D (fit, then test) takes a few minutes on a 2-core CPU.
@@ -8,7 +8,7 @@ model:
   init_args:
     vision:
       kind: clip
-      pretrained: artifacts/tiny-v1/clip_vision
+      pretrained: artifacts/tiny-v2/clip_vision
       config: null
       st_adapter_dim: 32
       pool_tokens: 16
@@ -20,7 +20,7 @@ model:
       type: linear
       pretrained: null
     llm:
-      pretrained: artifacts/tiny-v1/llm
+      pretrained: artifacts/tiny-v2/llm
       tokenizer: null
       config: null
       dtype: null
