@@ -9,9 +9,26 @@ data:
     hr_size: 1000
     batch_size: 8
     num_workers: 8
+# The trainer is configs/trainer/ddp.yaml's (tests/test_configs.py keeps the two equal).
 trainer:
   accelerator: gpu
   devices: 8
-  strategy: ddp
+  num_nodes: 1
   precision: bf16-mixed
-  max_epochs: 10
+  accumulate_grad_batches: 1
+  sync_batchnorm: false               # the HRS encoder's BatchNorm sees the per-GPU batch
+  use_distributed_sampler: true
+  strategy:
+    class_path: hilmd.scaleout.HiLMDDDPStrategy
+    init_args:
+      find_unused_parameters: false
+  callbacks:
+    - class_path: hilmd.scaleout.GlobalBatch
+      init_args:
+        global_batch: 64
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        every_n_train_steps: 500
+        save_last: true
+        save_top_k: -1
+        filename: "{epoch}-{step}"
