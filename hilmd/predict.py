@@ -92,8 +92,9 @@ class ClipFolderDataModule(_ClipDataModule):
 
 def load_hr_frame(sample: dict):
     """The full-resolution frame the box refers to: the keyframe, else the clip's last frame."""
-    if sample.get("keyframe") is not None:
-        return cv2.imread(str(sample["keyframe"]), cv2.IMREAD_COLOR)
+    for key in ("keyframe", "image"):  # DRAMA keyframe; Shikra-RD's still image
+        if sample.get(key) is not None:
+            return cv2.imread(str(sample[key]), cv2.IMREAD_COLOR)
     if sample.get("frames"):
         return cv2.imread(str(sample["frames"][-1]), cv2.IMREAD_COLOR)
     cap = cv2.VideoCapture(str(sample["video"]))

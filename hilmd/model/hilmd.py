@@ -34,7 +34,7 @@ import json
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, fields, is_dataclass
 
 import lightning as L
 import torch
@@ -79,12 +79,19 @@ def _as(cls, value):
     if value is None:
         return cls()
     if isinstance(value, cls):
-        return value
-    if is_dataclass(value):
-        return cls(**asdict(value))
-    if isinstance(value, Mapping):
-        return cls(**value)
-    raise TypeError(f"expected {cls.__name__} or a dict, got {type(value).__name__}")
+        out = value
+    elif is_dataclass(value):
+        out = cls(**asdict(value))
+    elif isinstance(value, Mapping):
+        out = cls(**value)
+    else:
+        raise TypeError(f"expected {cls.__name__} or a dict, got {type(value).__name__}")
+    # jsonargparse reads `--model.init_args.<group>.<key>=null` on the command line as the string
+    # "None" (seen with 4.54); no setting of ours takes that string as a value, so it means null.
+    for f in fields(out):
+        if getattr(out, f.name) == "None":
+            setattr(out, f.name, None)
+    return out
 
 
 class HiLMD(L.LightningModule):
