@@ -32,7 +32,7 @@ model:
       num_bins: 100
     optim:
       lr_mllm: 1.0e-3
-      lr_spatial: 1.0e-3
+      lr_spatial: 4.0e-3  # the paper's 1:4 ratio of the two groups
       warmup_steps: 20
     generation:
       max_new_tokens: 48
@@ -44,12 +44,12 @@ data:
     video_size: 64
     num_frames: 5
     hr_size: 256
-    batch_size: 16
+    batch_size: 8
     num_workers: 1
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 150
+  max_steps: 300
   num_sanity_val_steps: 0
   check_val_every_n_epoch: 1000
   log_every_n_steps: 10

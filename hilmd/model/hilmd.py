@@ -429,6 +429,9 @@ class HiLMD(L.LightningModule):
         preds = []
         for i in range(b):
             caption, text_box = tp.decode(gen[i, : lengths[i]])
+            if tp.box_text is None:
+                # A detector head gives the box; a box sentence the LLM wrote anyway is not caption.
+                caption, _ = BoxText().parse(caption)
             box = boxes[i] if self.detector is not None else text_box
             preds.append({"id": batch["id"][i], "image_id": batch["image_id"][i], "caption": caption,
                           "boxes": [float(v) for v in box] if box is not None else None})
