@@ -30,7 +30,7 @@ from hilmd.env import project_root, setup_environment
 
 setup_environment()
 
-from lightning.pytorch import LightningModule, Trainer  # noqa: E402
+from lightning.pytorch import Callback, LightningModule, Trainer  # noqa: E402
 from lightning.pytorch.callbacks import ModelCheckpoint  # noqa: E402
 from lightning.pytorch.cli import LightningCLI, SaveConfigCallback  # noqa: E402
 from lightning.pytorch.loggers import CSVLogger, WandbLogger  # noqa: E402
@@ -113,6 +113,14 @@ class RunRecord(SaveConfigCallback):
                 experiment.save(str(run_dir / "run_info.json"), base_path=str(run_dir), policy="now")
 
 
+class FinalCheckpoint(Callback):
+    """``<run_dir>/checkpoints/final.ckpt`` when fit ends, wherever in an epoch that is (max_steps)."""
+
+    def on_train_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        if trainer.state.stage is not None and not trainer.interrupted:
+            trainer.save_checkpoint(str(Path(trainer.default_root_dir) / "checkpoints" / "final.ckpt"))
+
+
 class HiLMDCLI(LightningCLI):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("save_config_callback", RunRecord)
@@ -167,7 +175,7 @@ class HiLMDCLI(LightningCLI):
         from hilmd.predict import PredictionPictures, PredictionWriter
 
         extra = {"predict": [PredictionWriter()], "test": [PredictionPictures()],
-                 "fit": [PredictionPictures()] if self._cfg().get("test_after_fit") else []}
+                 "fit": [FinalCheckpoint()] + ([PredictionPictures()] if self._cfg().get("test_after_fit") else [])}
         trainer = super().instantiate_trainer(**kwargs)
         trainer.callbacks.extend(extra.get(self.subcommand, []))
         # Checkpoints live in the run directory (not under the first logger's folder).

@@ -114,9 +114,12 @@ class HiLMD(L.LightningModule):
         detector, loss = _as(DetectorSettings, detector), _as(LossSettings, loss)
         optim, generation = _as(OptimSettings, optim), _as(GenerationSettings, generation)
         prompt, evaluation = _as(PromptSettings, prompt), _as(EvaluationSettings, evaluation)
-        self.save_hyperparameters({k: asdict(v) for k, v in dict(
-            vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector, loss=loss,
-            optim=optim, generation=generation, prompt=prompt, evaluation=evaluation).items()})
+        # The settings as plain dicts, with the class path, so that `hilmd.cli ... --ckpt_path` (which
+        # re-parses a checkpoint's hyperparameters as the model's config) rebuilds this very model.
+        self.save_hyperparameters({"_class_path": f"{type(self).__module__}.{type(self).__name__}", **{
+            k: asdict(v) for k, v in dict(
+                vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector, loss=loss,
+                optim=optim, generation=generation, prompt=prompt, evaluation=evaluation).items()}})
         self.settings = dict(vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector,
                              loss=loss, optim=optim, generation=generation, prompt=prompt, evaluation=evaluation)
         if detector.type not in DETECTORS:

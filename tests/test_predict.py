@@ -1,0 +1,48 @@
+"""`python -m hilmd.cli predict` on a clip folder and a video file with a checkpoint: caption, box, picture."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_predict_on_a_clip_folder_and_a_video_file(tmp_path, monkeypatch, capsys):
+    from hilmd.cli import build_cli
+    from hilmd.predict import discover_clips
+
+    monkeypatch.chdir(ROOT)
+    data, run = tmp_path / "data", tmp_path / "fit"
+    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
+               "--config", "configs/scale/smoke.yaml", f"--run_dir={run}", f"--data.init_args.drama_root={data}",
+               "--trainer.max_steps=1", "--wandb.mode=disabled"])
+    ckpt = run / "checkpoints" / "final.ckpt"
+    # a DRAMA-layout clip folder (keyframe + movie.gif) and the same clip as a bare video file
+    src = next((data / "combined").rglob("movie.gif")).parent
+    clips = tmp_path / "clips"
+    shutil.copytree(src, clips / "clip_a")
+    shutil.copyfile(src / "movie.gif", clips / "clip_b.gif")
+    assert [c["name"] for c in discover_clips(clips)] == ["clip_a", "clip_b"]
+
+    out = tmp_path / "predict"
+    capsys.readouterr()
+    build_cli(["predict", "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}",
+               "--data=hilmd.predict.ClipFolderDataModule", f"--data.path={clips}", "--data.video_size=32",
+               "--data.hr_size=64", f"--run_dir={out}", "--wandb.mode=disabled"])
+    printed = capsys.readouterr().out
+    assert printed.count("caption:") == 2 and printed.count("box:") == 2
+    preds = json.loads((out / "predictions.json").read_text())
+    assert [Path(p["source"]).name for p in preds] == ["clip_a", "clip_b.gif"]
+    for p in preds:
+        assert p["boxes"] is not None and all(0.0 <= v <= 1.0 for v in p["boxes"])
+        pic = cv2.imread(p["picture"])
+        # the picture is the full-resolution HR frame (keyframe / last frame) with a caption band under it
+        ref = cv2.imread(str(src / next(f.name for f in src.iterdir() if f.suffix == ".png")))
+        width = ref.shape[1] if Path(p["source"]).is_dir() else cv2.VideoCapture(p["source"]).read()[1].shape[1]
+        assert pic.shape[1] == width and pic.shape[0] > (ref.shape[0] if Path(p["source"]).is_dir() else 0)
