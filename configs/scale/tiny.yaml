@@ -44,12 +44,12 @@ data:
     video_size: 64
     num_frames: 5
     hr_size: 256
-    batch_size: 8
+    batch_size: 16
     num_workers: 1
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 300
+  max_steps: 150
   num_sanity_val_steps: 0
   check_val_every_n_epoch: 1000
   log_every_n_steps: 10

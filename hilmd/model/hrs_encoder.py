@@ -26,6 +26,8 @@ the feature maps at strides ``(8, 16, 32)`` and ``channels`` names their widths.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -158,10 +160,36 @@ class HRSEncoder(nn.Module):
         feats = self.backbone(x)[: self.num_scales]
         scales = []
         for i, (f, proj) in enumerate(zip(feats, self.proj)):
-            t = proj(f).flatten(2).transpose(1, 2)                         # BK x N_i x dim
+            t = proj(f)
+            pos = sincos_position(t.shape[-2], t.shape[-1], self.dim, t.device, t.dtype)  # dim x H_i x W_i
+            t = (t + pos).flatten(2).transpose(1, 2)                       # BK x N_i x dim
             t = t.view(b, k, t.shape[1], self.dim).mean(dim=1)            # average the K HR frames
             scales.append(t + self.scale_embed[i])
         return scales
+
+
+def sincos_position(h: int, w: int, dim: int, device=None, dtype=None) -> torch.Tensor:
+    """Fixed 2-D sine-cosine position code (dim x h x w) of each cell's centre in [0, 1]^2.
+
+    The paper flattens the maps into tokens I; flattening drops where a token was, and both
+    consumers of I -- the P-Adapters' and the detector's cross-attention -- are permutation-
+    invariant over their keys. Without a position code the detector could only pool *what* is in
+    the frame, never *where* (measured: boxes collapse to the mean box). As in DETR, the code is
+    added to the keys' features; normalised coordinates make it the same at every resolution.
+    """
+    if dim % 4:
+        raise ValueError(f"the position code needs dim divisible by 4, got {dim}")
+    n = dim // 4
+    freq = torch.exp(torch.arange(n, device=device, dtype=torch.float32) * (-math.log(1000.0) / max(n - 1, 1)))
+    ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h
+    xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w
+    ay = 2 * math.pi * ys[:, None] * freq[None] * 4                       # h x n
+    ax = 2 * math.pi * xs[:, None] * freq[None] * 4                       # w x n
+    code = torch.cat([
+        ay.sin()[:, None, :].expand(h, w, n), ay.cos()[:, None, :].expand(h, w, n),
+        ax.sin()[None, :, :].expand(h, w, n), ax.cos()[None, :, :].expand(h, w, n),
+    ], dim=-1)                                                             # h x w x dim
+    return code.permute(2, 0, 1).to(dtype)
 
 
 def build_backbone(encoder: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
