@@ -12,11 +12,11 @@ parameters:
   config:
     values:
       - sweeps/rows/trends/ours.yaml
-      - sweeps/rows/trends/wo-hres.yaml
-      - sweeps/rows/trends/llm-numeric.yaml
-      - sweeps/rows/trends/first-frame.yaml
-      - sweeps/rows/trends/wo-alpha.yaml
       - sweeps/rows/trends/video.yaml
+      - sweeps/rows/trends/wo-alpha.yaml
+      - sweeps/rows/trends/wo-hres.yaml
+      - sweeps/rows/trends/first-frame.yaml
+      - sweeps/rows/trends/llm-numeric.yaml
 command:
   - ${env}
   - python
