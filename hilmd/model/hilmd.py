@@ -535,6 +535,7 @@ class HiLMD(L.LightningModule):
         metrics = dict(compute_metrics(anns, scored, metrics=ev.metrics, size_bins=size_bins))
         g = self.settings["generation"]
         metrics.setdefault("n_missing", n_missing)
+        metrics["n_no_box"] = n_missing  # predictions without a parsable box, scored as IoU 0
         metrics["size_bins"] = list(size_bins)
         metrics["decoding"] = {"num_beams": g.num_beams, "do_sample": g.do_sample,
                                "max_new_tokens": g.max_new_tokens, "repetition_penalty": g.repetition_penalty}
