@@ -77,8 +77,11 @@ def test_ddp_two_processes_equal_one_process(tmp_path):
     # the same loss at both optimizer steps (the second one after the first update)
     l1, l2 = step_losses(one), step_losses(two)
     assert list(l1) == list(l2) == [0, 1]
-    for k in l1:
-        assert l1[k] == pytest.approx(l2[k], rel=1e-5, abs=1e-6)
+    # Step 0 is before any update and must agree to float precision; step 1 follows one AdamW update,
+    # whose round-off amplification (see below) moves the loss by ~2e-5 relative (seen with the HRS
+    # position code): 1e-4 still tells a wrong gradient average (a factor 2 in the lr-sized update) apart.
+    assert l1[0] == pytest.approx(l2[0], rel=1e-5, abs=1e-6)
+    assert l1[1] == pytest.approx(l2[1], rel=1e-4, abs=1e-6)
     # the same weights: the difference is tiny against what training moved. (Not elementwise: AdamW
     # divides by sqrt(v), so float round-off in a near-zero gradient -- all-reduce vs accumulation
     # sum in another order -- becomes an lr-sized difference in a handful of entries.)
