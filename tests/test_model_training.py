@@ -151,6 +151,7 @@ def test_optimizer_two_learning_rates():
         "use_qformer_text_input": True}}, "spatial": {"enabled": False}, "vision": {"st_adapter": False}},
     {"spatial": {"encoder": "none"}},
     {"detector": {"token": "prompt_end", "box_loss": "weighted"}},
+    {"detector": {"token": "answer_mean", "reference": True}, "loss": {"giou_weight": 1.0}},
 ])
 def test_variants_train_and_generate(overrides):
     model = tiny_model(optim={"max_steps": 10}, **overrides)
@@ -163,3 +164,28 @@ def test_variants_train_and_generate(overrides):
     for p in preds:
         assert len(p["boxes"]) == 4 and all(0.0 <= v <= 1.0 for v in p["boxes"])
         assert isinstance(p["caption"], str)
+
+
+def test_answer_mean_query_is_the_same_in_training_and_after_generation():
+    """detector.token: answer_mean -- H is the mean over the answer's tokens, read the same way from the
+    teacher-forced pass and from the pass after generation (here: 'generating' the reference answer)."""
+    from hilmd.model.hilmd import _masked_mean
+
+    model = tiny_model(detector={"token": "answer_mean"}).eval()
+    full = tiny_batch(model)
+    batch = {k: (v[:1] if hasattr(v, "shape") else v[:1]) for k, v in full.items()}
+    with torch.no_grad():
+        z_v, _ = model.encode_visual(batch)
+        ids, labels = batch["input_ids"], batch["labels"]
+        keep = batch["attention_mask"][0].bool()
+        ids, labels = ids[:, keep], labels[:, keep]
+        hidden = model.llm(model.embed_with_visual(ids, z_v), torch.ones_like(ids)).hidden_states[-1]
+        h_train = _masked_mean(hidden, labels != -100)
+        gkeep = batch["gen_attention_mask"][0].bool()
+        prompt = batch["gen_input_ids"][:, gkeep]
+        answer = ids[labels != -100][None]
+        assert torch.equal(torch.cat([prompt, answer], 1), ids)       # prompt + answer = the training input
+        emb = model.embed_with_visual(prompt, z_v)
+        h_gen = model._hidden_after_generation(emb, torch.ones_like(prompt), answer, [answer.shape[1]])
+    assert torch.allclose(h_train, h_gen, atol=1e-5)
+    assert not torch.allclose(h_train, hidden[:, -1], atol=1e-3)       # and it is not the eos state

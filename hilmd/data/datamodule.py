@@ -127,7 +127,7 @@ class _ClipDataModule(L.LightningDataModule):
     def __init__(self, video_size: int = 224, num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last",
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
-                 prompt: str | None = None, seed: int = 0, shuffle: bool = True, pin_memory: bool = False):
+                 prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False):
         super().__init__()
         if on_bad_sample not in ("error", "skip"):
             raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
@@ -138,7 +138,8 @@ class _ClipDataModule(L.LightningDataModule):
             self.num_workers = min(self.num_workers, int(cap))
         self.on_bad_sample = on_bad_sample
         self.limits = {"train": limit_train, "val": limit_val, "test": limit_test}
-        self.prompt, self.seed, self.shuffle, self.pin_memory = prompt, int(seed), bool(shuffle), bool(pin_memory)
+        self.prompt, self.shuffle, self.pin_memory = prompt, bool(shuffle), bool(pin_memory)
+        self.seed = None if seed is None else int(seed)
         self.text_processor = None
         self.datasets: dict[str, ClipDataset] = {}
         self.skipped: dict[str, Skipped] = {}
@@ -193,13 +194,20 @@ class _ClipDataModule(L.LightningDataModule):
                 f"{type(self).__name__} has no text processor: set `datamodule.text_processor = "
                 f"model.text_processor` or attach it to a Trainer whose LightningModule has `text_processor`")
         g = torch.Generator()
-        g.manual_seed(self.seed)
+        g.manual_seed(self.shuffle_seed())
         return DataLoader(
             self.datasets[split], batch_size=self.batch_size, shuffle=train and self.shuffle, generator=g,
             num_workers=self.num_workers, collate_fn=Collate(self.text_processor, self._runtime_skips),
             persistent_workers=self.num_workers > 0, pin_memory=self.pin_memory,
             worker_init_fn=_worker_init if self.num_workers > 0 else None, drop_last=False,
         )
+
+    def shuffle_seed(self) -> int:
+        """``seed`` if set, else the run's seed (``seed_everything`` sets ``PL_GLOBAL_SEED``), else 0:
+        a sweep's seeds then vary the order of the training samples as well as the initialisation."""
+        if self.seed is not None:
+            return self.seed
+        return int(os.environ.get("PL_GLOBAL_SEED", 0))
 
     def train_dataloader(self):
         return self._dataloader("train", True)
@@ -270,7 +278,7 @@ class DramaRolispDataModule(_ClipDataModule):
                  video_size: int = 224, num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last",
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
-                 prompt: str | None = None, seed: int = 0, shuffle: bool = True, pin_memory: bool = False,
+                 prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
                  build: dict | None = None):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
                          on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory)

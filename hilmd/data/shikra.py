@@ -174,7 +174,7 @@ class ShikraRDDataModule(_ClipDataModule):
                  answer_field: str = "cot_with_ans", synthetic: dict | None = None, video_size: int = 224,
                  num_frames: int = 5, hr_size: int = 448, batch_size: int = 8, num_workers: int = 0,
                  on_bad_sample: str = "error", limit_train: int | None = None, limit_val: int | None = None,
-                 limit_test: int | None = None, seed: int = 0, shuffle: bool = True, pin_memory: bool = False):
+                 limit_test: int | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False):
         super().__init__(video_size, num_frames, hr_size, "last", 1, batch_size, num_workers, on_bad_sample,
                          limit_train, limit_val, limit_test, None, seed, shuffle, pin_memory)
         if answer_field not in ("cot_with_ans", "answer"):

@@ -23,6 +23,20 @@ Decisions where the paper is silent:
   (``weighted``), so that the box predicted is the one trained.
 * Boxes are regressed in (cx, cy, w, h) through a sigmoid, so every output is inside [0, 1].
 
+Two options beyond the paper, both off by default (the paper's detector), both measured on the
+tiny scale where the paper's recipe does not learn boxes in a few hundred steps (docs/results.md):
+
+* ``giou`` (``loss.giou_weight``): a generalized-IoU term beside the L1 (DETR's box loss). L1 on
+  normalized coordinates gives a near-zero, size-blind gradient once a box sits at the mean box;
+  GIoU keeps pulling a box that does not overlap its target.
+* ``reference`` (``detector.reference``): the box centre is predicted relative to a reference
+  point, the cross-attention's weighted mean of the key tokens' centres (Conditional / DAB-DETR's
+  idea): ``(cx, cy) = sigmoid(logit(sum_j a_j p_j) + MLP(H_i')[:2])``. With the paper's head the
+  attention weights receive a useful gradient only after the box MLP has learned to read the
+  position out of the attended features (slow, DETR's slow convergence); with a reference point,
+  moving attention toward the target lowers the loss from the first step. Needs the tokens'
+  positions (the HRS encoder's grids); with other sources the paper's head is used.
+
 Variants: ``detr`` replaces H by one learned query (DETR's decoder query, no instruction); ``mlp``
 regresses the box from H alone ("w/o QDA": no cross-attention to the visual features, L_act = 0).
 With a single scale (``num_scales: 1``, or the visual tokens Z_v as the source for bases without an
@@ -41,13 +55,30 @@ def cxcywh_to_xyxy(b: torch.Tensor) -> torch.Tensor:
     return torch.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], dim=-1).clamp(0, 1)
 
 
+def _area(x: torch.Tensor) -> torch.Tensor:
+    return (x[..., 2:] - x[..., :2]).clamp(min=0).prod(-1)
+
+
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """IoU of matching xyxy boxes, a and b broadcastable ... x 4."""
     lt = torch.maximum(a[..., :2], b[..., :2])
     rb = torch.minimum(a[..., 2:], b[..., 2:])
     inter = (rb - lt).clamp(min=0).prod(-1)
-    area = lambda x: (x[..., 2:] - x[..., :2]).clamp(min=0).prod(-1)  # noqa: E731
-    return inter / (area(a) + area(b) - inter).clamp(min=1e-9)
+    return inter / (_area(a) + _area(b) - inter).clamp(min=1e-9)
+
+
+def generalized_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """GIoU = IoU - |C minus (A u B)| / |C| of matching xyxy boxes (C: the smallest enclosing box), in [-1, 1]."""
+    lt = torch.maximum(a[..., :2], b[..., :2])
+    rb = torch.minimum(a[..., 2:], b[..., 2:])
+    inter = (rb - lt).clamp(min=0).prod(-1)
+    union = _area(a) + _area(b) - inter
+    hull = _area(torch.cat([torch.minimum(a[..., :2], b[..., :2]), torch.maximum(a[..., 2:], b[..., 2:])], -1))
+    return inter / union.clamp(min=1e-9) - (hull - union) / hull.clamp(min=1e-9)
+
+
+def giou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return (1 - generalized_iou(pred, target)).mean()
 
 
 class MLP(nn.Module):
@@ -71,12 +102,14 @@ class QueryAwareDetector(nn.Module):
     """Eq. 4-5. ``learned_query=True`` is the DETR-like variant (a learned query in place of H)."""
 
     def __init__(self, query_dim: int, feature_dims: list[int], dim: int = 256, num_heads: int = 8,
-                 box_loss: str = "per_scale", learned_query: bool = False):
+                 box_loss: str = "per_scale", learned_query: bool = False, giou: bool = False,
+                 reference: bool = False):
         super().__init__()
         if box_loss not in ("per_scale", "weighted"):
             raise ValueError(f"detector.box_loss must be per_scale | weighted, got {box_loss!r}")
         self.num_scales = len(feature_dims)
         self.box_loss = box_loss
+        self.giou, self.reference = bool(giou), bool(reference)
         self.query = nn.Parameter(torch.randn(1, dim) * 0.02) if learned_query else None
         self.query_proj = None if learned_query else nn.Linear(query_dim, dim)
         self.feature_proj = nn.ModuleList(nn.Linear(d, dim) for d in feature_dims)
@@ -88,20 +121,30 @@ class QueryAwareDetector(nn.Module):
         self.uses_query = not learned_query
         self.uses_features = True
 
-    def forward(self, h: torch.Tensor, features: list[torch.Tensor]) -> dict[str, torch.Tensor]:
-        """h: B x D_t hidden state; features: per scale B x N_i x D_i -> boxes B x S x 4, logits B x S."""
+    def forward(self, h: torch.Tensor, features: list[torch.Tensor],
+                positions: list[torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+        """h: B x D_t hidden state; features: per scale B x N_i x D_i; positions: per scale N_i x 2
+        token centres (x, y) in [0, 1] (used by ``reference``) -> boxes B x S x 4, logits B x S."""
         assert len(features) == self.num_scales, (len(features), self.num_scales)
         b = h.shape[0]
         q = self.query.expand(b, -1) if self.query is not None else self.query_proj(h)
         q = q[:, None]                                                        # B x 1 x dim
-        per_scale = []
-        for f, proj in zip(features, self.feature_proj):
+        use_ref = self.reference and positions is not None
+        per_scale, refs = [], []
+        for i, (f, proj) in enumerate(zip(features, self.feature_proj)):
             assert f.shape[0] == b, (f.shape, b)
             kv = proj(f)
-            out, _ = self.attn(q, kv, kv, need_weights=False)                # Eq. 4
+            out, w = self.attn(q, kv, kv, need_weights=use_ref, average_attn_weights=True)  # Eq. 4
             per_scale.append(self.norm(q + out)[:, 0])
+            if use_ref:
+                assert positions[i].shape == (f.shape[1], 2), (positions[i].shape, f.shape)
+                refs.append(w[:, 0] @ positions[i].to(w.dtype))              # B x 2
         hs = torch.stack(per_scale, dim=1)                                    # B x S x dim
-        boxes = cxcywh_to_xyxy(torch.sigmoid(self.box_head(hs)))              # Eq. 5, B x S x 4
+        raw = self.box_head(hs)                                               # Eq. 5, B x S x 4
+        if use_ref:
+            ref = torch.stack(refs, dim=1).clamp(1e-4, 1 - 1e-4)
+            raw = torch.cat([raw[..., :2] + torch.logit(ref), raw[..., 2:]], dim=-1)
+        boxes = cxcywh_to_xyxy(torch.sigmoid(raw))
         logits = self.score_head(hs)[..., 0]                                  # B x S
         return {"boxes": boxes, "logits": logits}
 
@@ -117,27 +160,34 @@ class QueryAwareDetector(nn.Module):
             act_target = box_iou(boxes, target[:, None]).argmax(-1)           # best-IoU scale
         loss_act = F.cross_entropy(logits, act_target)
         if self.box_loss == "weighted":
-            loss_box = F.l1_loss(self.predict(out), target)
+            pred, tgt = self.predict(out), target
         else:
-            loss_box = F.l1_loss(boxes, target[:, None].expand_as(boxes))
-        return {"loss_act": loss_act, "loss_box": loss_box}
+            pred, tgt = boxes, target[:, None].expand_as(boxes)
+        losses = {"loss_act": loss_act, "loss_box": F.l1_loss(pred, tgt)}
+        if self.giou:
+            losses["loss_giou"] = giou_loss(pred, tgt)
+        return losses
 
 
 class MLPDetector(nn.Module):
     """"w/o QDA": the box regressed from H alone by the same 3-layer MLP, no cross-attention."""
 
-    def __init__(self, query_dim: int, dim: int = 256):
+    def __init__(self, query_dim: int, dim: int = 256, giou: bool = False):
         super().__init__()
+        self.giou = bool(giou)
         self.box_head = MLP(query_dim, dim, 4, 3)
         self.num_scales = 0
         self.uses_query = True
         self.uses_features = False
 
-    def forward(self, h: torch.Tensor, features=None) -> dict[str, torch.Tensor]:
+    def forward(self, h: torch.Tensor, features=None, positions=None) -> dict[str, torch.Tensor]:
         return {"boxes": cxcywh_to_xyxy(torch.sigmoid(self.box_head(h)))[:, None]}
 
     def predict(self, out):
         return out["boxes"][:, 0]
 
     def loss(self, out, target):
-        return {"loss_box": F.l1_loss(out["boxes"][:, 0], target)}
+        losses = {"loss_box": F.l1_loss(out["boxes"][:, 0], target)}
+        if self.giou:
+            losses["loss_giou"] = giou_loss(out["boxes"][:, 0], target)
+        return losses

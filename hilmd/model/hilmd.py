@@ -21,6 +21,9 @@ last token when ``max_new_tokens`` cut it) are run through the LLM once more and
 same place. H thus has read the whole multimodal context *and* the description that names the
 risk object, in training and inference alike. ``prompt_end`` takes the last prompt token instead
 (it does not depend on the answer, so training and inference see exactly the same H).
+``answer_mean`` (not in the paper) averages the last-layer hidden states over the answer's tokens
+(eos included): a small LM's state at its eos says little about the words before it, while the
+mean keeps the words that name the risk object (kind, colour, place).
 
 Trainable parameters are declared in ONE place, ``_param_group``; everything else is frozen,
 gets ``requires_grad=False`` and stays in eval mode (``train``). Checkpoints hold the trainable
@@ -94,6 +97,12 @@ def _as(cls, value):
     return out
 
 
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of x (B x T x D) over the positions where mask (B x T) is true."""
+    m = mask.to(x.dtype)[..., None]
+    return (x * m).sum(dim=1) / m.sum(dim=1).clamp(min=1)
+
+
 class HiLMD(L.LightningModule):
     def __init__(
         self,
@@ -124,8 +133,8 @@ class HiLMD(L.LightningModule):
                              loss=loss, optim=optim, generation=generation, prompt=prompt, evaluation=evaluation)
         if detector.type not in DETECTORS:
             raise ValueError(f"detector.type must be one of {DETECTORS}, got {detector.type!r}")
-        if detector.token not in ("answer_end", "prompt_end"):
-            raise ValueError(f"detector.token must be answer_end | prompt_end, got {detector.token!r}")
+        if detector.token not in ("answer_end", "answer_mean", "prompt_end"):
+            raise ValueError(f"detector.token must be answer_end | answer_mean | prompt_end, got {detector.token!r}")
         self.detector_type = detector.type
 
         # -- LLM and tokenizer ------------------------------------------------------------------
@@ -202,10 +211,11 @@ class HiLMD(L.LightningModule):
                 raise ValueError(f"detector.source must be auto | hrs | visual_tokens, got {source!r}")
             self.detector_source = source
             self.detector = QueryAwareDetector(llm_dim, dims, detector.dim, detector.num_heads, detector.box_loss,
-                                               learned_query=detector.type == "detr")
+                                               learned_query=detector.type == "detr", giou=loss.giou_weight > 0,
+                                               reference=detector.reference)
         elif detector.type == "mlp":
-            self.detector = MLPDetector(llm_dim, detector.dim)
-        self.criterion = Criterion(loss.lambda_det, loss.mode)
+            self.detector = MLPDetector(llm_dim, detector.dim, giou=loss.giou_weight > 0)
+        self.criterion = Criterion(loss.lambda_det, loss.mode, loss.giou_weight)
 
         self._declare_trainable()
         self._eval_preds: list[dict] = []
@@ -359,19 +369,23 @@ class HiLMD(L.LightningModule):
             )
         return emb.masked_scatter(mask[..., None], z_v.to(emb.dtype))
 
-    def _detector_features(self, z_v, scales) -> list[torch.Tensor] | None:
+    def _detector_features(self, z_v, scales) -> tuple[list[torch.Tensor] | None, list[torch.Tensor] | None]:
+        """-> the detector's keys (I_i, or Z_v) and their token centres (HRS grids only; else None)."""
         if self.detector is None or not self.detector.uses_features:
-            return None
-        return list(scales) if self.detector_source == "hrs" else [z_v]
+            return None, None
+        if self.detector_source == "hrs":
+            return list(scales), self.spatial_encoder.token_positions(scales[0].device)
+        return [z_v], None
 
-    def _run_detector(self, h: torch.Tensor | None, feats: list[torch.Tensor] | None) -> dict:
+    def _run_detector(self, h: torch.Tensor | None, feats: tuple) -> dict:
+        feats, positions = feats
         if self.criterion.detach_detector_inputs:
             h = h.detach() if h is not None else None
             feats = [f.detach() for f in feats] if feats is not None else None
         if h is None:
             h = torch.zeros(feats[0].shape[0], self.llm.dim, device=feats[0].device)
         feats = [f.float() for f in feats] if feats is not None else None
-        return self.detector(h.float(), feats)
+        return self.detector(h.float(), feats, positions)
 
     def forward(self, batch: dict) -> tuple[dict[str, torch.Tensor], dict | None]:
         """One teacher-forced pass -> (named losses, detector outputs)."""
@@ -387,11 +401,15 @@ class HiLMD(L.LightningModule):
             if self.detector.uses_query:
                 supervised = labels != -100
                 idx = torch.arange(labels.shape[1], device=labels.device).expand_as(labels)
-                if self.settings["detector"].token == "answer_end":
-                    pos = torch.where(supervised, idx, -1).max(dim=1).values
+                token = self.settings["detector"].token
+                if token == "answer_mean":
+                    h = _masked_mean(out.hidden_states[-1], supervised)
                 else:
-                    pos = torch.where(supervised, idx, labels.shape[1]).min(dim=1).values - 1
-                h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
+                    if token == "answer_end":
+                        pos = torch.where(supervised, idx, -1).max(dim=1).values
+                    else:
+                        pos = torch.where(supervised, idx, labels.shape[1]).min(dim=1).values - 1
+                    h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
             det_out = self._run_detector(h, self._detector_features(z_v, scales))
             has_box = batch["has_box"]
             if bool(has_box.any()):
@@ -457,6 +475,9 @@ class HiLMD(L.LightningModule):
             mask = torch.cat([attn, gen_mask], dim=1)
             pos = torch.tensor([tp_len + n - 1 for n in lengths], device=emb.device)
         hidden = self.llm(full, mask).hidden_states[-1]
+        if self.settings["detector"].token == "answer_mean" and full is not emb:
+            answer = torch.cat([torch.zeros_like(attn), gen_mask], dim=1).bool()
+            return _masked_mean(hidden, answer)
         return hidden[torch.arange(len(pos), device=pos.device), pos]
 
     # =========================================================================================

@@ -150,6 +150,13 @@ class HRSEncoder(nn.Module):
         nn.init.normal_(self.scale_embed, std=0.02)
         self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
+        self.grid_shapes: list[tuple[int, int]] = []   # (H_i, W_i) of each scale in the last forward
+
+    def token_positions(self, device=None) -> list[torch.Tensor]:
+        """Centres (x, y) in [0, 1] of the tokens of each scale of the last forward, N_i x 2."""
+        if not self.grid_shapes:
+            raise RuntimeError("token_positions() is known after a forward pass")
+        return [grid_centres(h, w, device) for h, w in self.grid_shapes]
 
     def forward(self, hr: torch.Tensor) -> list[torch.Tensor]:
         """hr: B x K x 3 x H x W in [0, 1]. K HR frames are encoded and averaged per scale."""
@@ -159,6 +166,7 @@ class HRSEncoder(nn.Module):
         x = (hr.flatten(0, 1) - self.mean) / self.std
         feats = self.backbone(x)[: self.num_scales]
         scales = []
+        self.grid_shapes = [tuple(f.shape[-2:]) for f in feats]
         for i, (f, proj) in enumerate(zip(feats, self.proj)):
             t = proj(f)
             pos = sincos_position(t.shape[-2], t.shape[-1], self.dim, t.device, t.dtype)  # dim x H_i x W_i
@@ -166,6 +174,13 @@ class HRSEncoder(nn.Module):
             t = t.view(b, k, t.shape[1], self.dim).mean(dim=1)            # average the K HR frames
             scales.append(t + self.scale_embed[i])
         return scales
+
+
+def grid_centres(h: int, w: int, device=None) -> torch.Tensor:
+    """(x, y) of the cell centres of an h x w grid in [0, 1], row-major (the flattening order), hw x 2."""
+    ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h
+    xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w
+    return torch.stack([xs[None, :].expand(h, w), ys[:, None].expand(h, w)], dim=-1).reshape(h * w, 2)
 
 
 def sincos_position(h: int, w: int, dim: int, device=None, dtype=None) -> torch.Tensor:

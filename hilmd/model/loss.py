@@ -1,4 +1,7 @@
-"""The training objective (paper Eq. 6): L = L_cap + lambda_det * (L_act + L_box).
+"""The training objective (paper Eq. 6): L = L_cap + lambda_det * (L_act + L_box [+ w_giou L_giou]).
+
+``giou_weight`` (not in the paper, whose L_box is L1 alone; default 0) adds DETR's generalized-IoU
+term to L_det (``detector.py`` says why the tiny scale uses it).
 
 * L_cap: cross-entropy of the LLM's next-token prediction on the answer tokens only (``labels``
   is -100 on the visual placeholders, the prompt and padding); mean over supervised tokens.
@@ -24,18 +27,22 @@ from hilmd.text import IGNORE_INDEX
 
 
 class Criterion:
-    def __init__(self, lambda_det: float = 2.0, mode: str = "joint"):
+    def __init__(self, lambda_det: float = 2.0, mode: str = "joint", giou_weight: float = 0.0):
         if mode not in ("joint", "independent"):
             raise ValueError(f"loss.mode must be joint | independent, got {mode!r}")
+        if giou_weight < 0:
+            raise ValueError(f"loss.giou_weight must be >= 0, got {giou_weight}")
         self.lambda_det = float(lambda_det)
         self.mode = mode
+        self.giou_weight = float(giou_weight)
 
     @property
     def detach_detector_inputs(self) -> bool:
         return self.mode == "independent"
 
     def weights(self) -> dict[str, float]:
-        return {"loss_cap": 1.0, "loss_act": self.lambda_det, "loss_box": self.lambda_det}
+        return {"loss_cap": 1.0, "loss_act": self.lambda_det, "loss_box": self.lambda_det,
+                "loss_giou": self.lambda_det * self.giou_weight}
 
     @staticmethod
     def caption_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

@@ -69,17 +69,19 @@ class LLMSettings:
 class DetectorSettings:
     type: str = "query_aware"                   # query_aware | detr | mlp | llm_numeric | llm_vocab
     source: str = "auto"                        # auto | hrs | visual_tokens
-    token: str = "answer_end"                   # answer_end (the eos of the answer) | prompt_end
+    token: str = "answer_end"                   # answer_end (the eos of the answer) | answer_mean | prompt_end
     dim: int = 256
     num_heads: int = 8
     box_loss: str = "per_scale"                 # per_scale | weighted
     num_bins: int = 1000                        # llm_vocab: <bin_0> ... <bin_{K-1}>
+    reference: bool = False                     # box centre relative to the attention's reference point (not in the paper)
 
 
 @dataclass
 class LossSettings:
     lambda_det: float = 2.0
     mode: str = "joint"                         # joint | independent
+    giou_weight: float = 0.0                    # GIoU term in L_det beside the paper's L1 (0: the paper)
 
 
 @dataclass
