@@ -6,18 +6,24 @@ starts, like the real pipeline, from pretrained parts -- which this module train
 driving world (never on the benchmark's own clips: stage 0 renders its own, from another seed):
 
 * ``tokenizer/`` -- a byte-level BPE (the tokenizers library) saved as a ``PreTrainedTokenizerFast``;
-* ``llm/`` -- a tiny Llama (transformers ``LlamaForCausalLM``) trained as a language model on the
-  ROLISP caption language in the MiniGPT-4 conversation template (the stand-in for Vicuna knowing
-  English), with the numeric-box and trajectory answer forms;
 * ``clip/`` (and its vision tower alone, ``clip_vision/``) -- a tiny CLIP (transformers ``CLIPModel``) trained contrastively on synthetic frames
   against descriptions of their objects (kind, colour, where, how near): the stand-in for CLIP's
   image-text pre-alignment;
+* ``llm/`` -- a tiny Llama (transformers ``LlamaForCausalLM``) trained as a language model on the
+  ROLISP caption language in the MiniGPT-4 conversation template (the stand-in for Vicuna knowing
+  English), with the numeric-box and trajectory answer forms;
+* ``projection/`` -- the linear layer from the frozen CLIP tower's pooled tokens into the LLM's
+  input space, trained together with the LLM (the stand-in for MiniGPT-4's aligned projection, which
+  the paper starts from): every other LM step puts the projected visual tokens of the clip's
+  keyframe, instead of the scene's text, in the image slot. Without it the fine-tuning has to learn
+  the visual grounding from nothing within its few hundred steps, and does not (tiny-v2: the
+  captions named the risk object right for 12 % of the test clips, barely above the priors);
 * ``resnet50/``, ``vit_b/`` -- tiny ResNet-50-shaped and ViT-B-shaped backbones pretrained to
   classify object crops (the stand-in for ImageNet pretraining in Table HRES's "Pretrain" rows).
 
 Everything is saved with ``save_pretrained`` and loaded by the model with ``from_pretrained`` --
 the same code path as real checkpoints. The folder name carries the recipe version
-(``artifacts/tiny-v2``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
+(``artifacts/tiny-v3``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
 finished folder is reused (cached) unless ``--force``.
 
 ``python -m hilmd.artifacts [--out artifacts] [--force]`` (``make artifacts``).
@@ -39,7 +45,7 @@ import numpy as np
 
 from hilmd.env import project_root, setup_environment
 
-RECIPE_VERSION = "tiny-v2"
+RECIPE_VERSION = "tiny-v3"
 
 
 @dataclass
@@ -56,8 +62,9 @@ class Stage0Recipe:
     llm: dict = field(default_factory=lambda: dict(
         hidden_size=256, intermediate_size=688, num_hidden_layers=4, num_attention_heads=4,
         num_key_value_heads=4, max_position_embeddings=512, rms_norm_eps=1e-5, tie_word_embeddings=True))
-    llm_steps: int = 400
+    llm_steps: int = 500             # every other step reads the projected visual tokens (``projection/``)
     llm_batch: int = 16
+    visual_tokens: int = 16          # pooled CLIP tokens per frame (the tiny scale's vision.pool_tokens)
     llm_lr: float = 2e-3
     clip_vision: dict = field(default_factory=lambda: dict(
         hidden_size=128, intermediate_size=512, num_hidden_layers=4, num_attention_heads=4,
@@ -224,40 +231,102 @@ def _cosine(step: int, total: int, warmup: int = 20) -> float:
     return 0.5 * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
 
 
-def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
+def keyframe_features(world: dict, clip_vision: Path, recipe: Stage0Recipe):
+    """The frozen CLIP tower's pooled tokens of each clip's keyframe, exactly as the model computes
+    them (``TemporalStream`` without adapters): N_clips x visual_tokens x C."""
+    import torch
+
+    from hilmd.model.vision import TemporalStream, build_vit
+
+    stream = TemporalStream(build_vit("clip", pretrained=str(clip_vision)), "clip", num_frames=1, st_adapter=False,
+                            pool_tokens=recipe.visual_tokens).eval()
+    keyframes = torch.from_numpy(world["images"][2::3]).permute(0, 3, 1, 2).contiguous()   # the last of 3 per clip
+    feats = []
+    with torch.no_grad():
+        for i in range(0, len(keyframes), 128):
+            feats.append(stream(keyframes[i:i + 128, None].float() / 255.0))
+    return torch.cat(feats)
+
+
+def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stage0Recipe, out: Path, log,
+              visual=None, projection_out: Path | None = None) -> dict:
+    """The LM on the conversations; with ``visual`` (N_clips x T x C keyframe tokens, conversation j
+    belongs to clip j // 3) every odd step instead puts the projected visual tokens in the image
+    slot, as the fine-tuned model will (TextProcessor placeholders), and trains the projection too."""
+    import copy
+
     import torch
     from transformers import LlamaConfig, LlamaForCausalLM
+
+    from hilmd.text import IGNORE_INDEX, TextProcessor
 
     g = _seed(recipe.seed + 1)
     cfg = LlamaConfig(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                       eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, **recipe.llm)
     model = LlamaForCausalLM(cfg)
     enc = [encode(tokenizer, *c) for c in conversations]
-    opt = torch.optim.AdamW(model.parameters(), lr=recipe.llm_lr, weight_decay=0.01, betas=(0.9, 0.98))
+    params = list(model.parameters())
+    proj = tp = None
+    if visual is not None:
+        per_clip = len(conversations) // len(visual)
+        assert per_clip * len(visual) == len(conversations), (len(conversations), len(visual))
+        proj = torch.nn.Linear(visual.shape[-1], cfg.hidden_size)
+        params += list(proj.parameters())
+        tp = TextProcessor(copy.deepcopy(tokenizer), num_visual_tokens=visual.shape[1])   # adds <image> to the copy
+        vis_enc = [tp.encode(answer, None, prompt) for _, prompt, answer in conversations]
+    opt = torch.optim.AdamW(params, lr=recipe.llm_lr, weight_decay=0.01, betas=(0.9, 0.98))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _cosine(s, recipe.llm_steps))
     model.train()
-    losses = []
+    losses = {"text": [], "visual": []}
     for step in range(recipe.llm_steps):
         idx = torch.randint(len(enc), (recipe.llm_batch,), generator=g).tolist()
-        t = max(len(enc[i]) for i in idx)
+        kind = "visual" if proj is not None and step % 2 == 1 else "text"
+        rows = [enc[i] for i in idx] if kind == "text" else [vis_enc[i].input_ids for i in idx]
+        t = max(len(r) for r in rows)
         ids = torch.full((len(idx), t), tokenizer.pad_token_id)
-        labels = torch.full((len(idx), t), -100)
-        for r, i in enumerate(idx):
-            ids[r, : len(enc[i])] = torch.tensor(enc[i])
-            labels[r, : len(enc[i])] = torch.tensor(enc[i])
-        loss = model(input_ids=ids, attention_mask=(labels != -100).long(), labels=labels).loss
+        labels = torch.full((len(idx), t), IGNORE_INDEX)
+        for r, (i, row) in enumerate(zip(idx, rows)):
+            ids[r, : len(row)] = torch.tensor(row)
+            labels[r, : len(row)] = torch.tensor(row if kind == "text" else vis_enc[i].labels)
+        mask = torch.zeros_like(ids)
+        for r, row in enumerate(rows):
+            mask[r, : len(row)] = 1
+        if kind == "text":
+            loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
+        else:
+            slots = ids == tp.image_token_id
+            emb = model.get_input_embeddings()(ids.masked_fill(slots, tokenizer.pad_token_id))
+            z = proj(visual[torch.tensor(idx) // per_clip])                      # B x T x D
+            emb = emb.masked_scatter(slots[..., None], z.to(emb.dtype))
+            loss = model(inputs_embeds=emb, attention_mask=mask, labels=labels).loss
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
         opt.step()
         sched.step()
-        losses.append(float(loss.detach()))
+        losses[kind].append(float(loss.detach()))
         if step % 100 == 0 or step == recipe.llm_steps - 1:
-            log(f"  llm step {step:4d}  loss {np.mean(losses[-20:]):.3f}")
+            vis = f"  visual-slot loss {np.mean(losses['visual'][-20:]):.3f}" if losses["visual"] else ""
+            log(f"  llm step {step:4d}  loss {np.mean(losses['text'][-20:]):.3f}{vis}")
     model.eval()
     model.save_pretrained(out)
     tokenizer.save_pretrained(out)
-    return {"final_loss": float(np.mean(losses[-50:])), "params": sum(p.numel() for p in model.parameters())}
+    result = {"final_loss": float(np.mean(losses["text"][-50:])), "params": sum(p.numel() for p in model.parameters())}
+    if proj is not None:
+        save_linear_projection(proj, projection_out or out.with_name("projection"))
+        result["final_visual_loss"] = float(np.mean(losses["visual"][-50:]))
+    return result
+
+
+def save_linear_projection(proj, out: Path) -> None:
+    """A linear projection as ``model.safetensors`` (keys ``weight``, ``bias``) + ``config.json``."""
+    from safetensors.torch import save_file
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_file({"weight": proj.weight.detach().contiguous(), "bias": proj.bias.detach().contiguous()},
+              str(out / "model.safetensors"))
+    (out / "config.json").write_text(json.dumps(
+        {"type": "linear", "in_features": proj.in_features, "out_features": proj.out_features}, indent=2) + "\n")
 
 
 def train_clip(world: dict, tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
@@ -393,8 +462,10 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
     tokenizer = train_tokenizer(texts, clip_texts, recipe.vocab_size, tmp / "tokenizer")
     record["times_s"]["tokenizer"] = time.perf_counter() - t
     record["results"]["tokenizer"] = {"vocab_size": len(tokenizer)}
-    for name, fn in (("llm", lambda p: train_llm(conversations, tokenizer, recipe, p, log)),
-                     ("clip", lambda p: train_clip(world, tokenizer, recipe, p, log)),
+    for name, fn in (("clip", lambda p: train_clip(world, tokenizer, recipe, p, log)),
+                     ("llm", lambda p: train_llm(conversations, tokenizer, recipe, p, log,
+                                                 keyframe_features(world, tmp / "clip_vision", recipe),
+                                                 tmp / "projection")),
                      ("resnet50", lambda p: train_backbone("resnet50", world, recipe, p, log)),
                      ("vit_b", lambda p: train_backbone("vit_b", world, recipe, p, log))):
         t = time.perf_counter()

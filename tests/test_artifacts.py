@@ -9,7 +9,7 @@ import torch
 
 from hilmd.artifacts import Stage0Recipe, build, ensure_artifacts
 
-MINI = dict(clips=16, llm_steps=3, clip_steps=3, backbone_steps=2, clip_batch=16, llm_batch=8,
+MINI = dict(clips=16, llm_steps=3, visual_tokens=4, clip_steps=3, backbone_steps=2, clip_batch=16, llm_batch=8,
             backbone_batch=8, vocab_size=400,
             llm=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
                      num_key_value_heads=2, max_position_embeddings=256, tie_word_embeddings=True),
@@ -25,17 +25,17 @@ MINI = dict(clips=16, llm_steps=3, clip_steps=3, backbone_steps=2, clip_batch=16
 
 @pytest.fixture(scope="module")
 def mini_artifacts(tmp_path_factory):
-    out = tmp_path_factory.mktemp("stage0") / "tiny-v2"
+    out = tmp_path_factory.mktemp("stage0") / "tiny-v3"
     record = build(out, Stage0Recipe(**MINI), progress=False)
     return out, record
 
 
 def test_stage0_writes_every_artifact_with_its_record(mini_artifacts):
     out, record = mini_artifacts
-    for name in ("tokenizer", "llm", "clip", "clip_vision", "resnet50", "vit_b"):
+    for name in ("tokenizer", "llm", "clip", "clip_vision", "projection", "resnet50", "vit_b"):
         assert (out / name).is_dir(), name
     saved = json.loads((out / "stage0.json").read_text())
-    assert saved["recipe"]["version"] == "tiny-v2" and saved["recipe"]["clips"] == 16
+    assert saved["recipe"]["version"] == "tiny-v3" and saved["recipe"]["clips"] == 16
     assert set(saved["times_s"]) >= {"render", "tokenizer", "llm", "clip", "resnet50", "vit_b", "total"}
     assert not out.with_name(out.name + ".partial").exists()
 
@@ -52,11 +52,11 @@ def test_tokenizer_round_trips_rolisp_text(mini_artifacts):
 
 def test_stage0_is_deterministic(mini_artifacts, tmp_path):
     out, _ = mini_artifacts
-    again = tmp_path / "tiny-v2"
+    again = tmp_path / "tiny-v3"
     build(again, Stage0Recipe(**MINI), progress=False)
     from safetensors.torch import load_file
 
-    for name in ("llm", "clip_vision", "resnet50"):
+    for name in ("llm", "clip_vision", "projection", "resnet50"):
         a, b = load_file(out / name / "model.safetensors"), load_file(again / name / "model.safetensors")
         assert a.keys() == b.keys()
         for k in a:
@@ -73,7 +73,7 @@ def test_model_loads_stage0_weights_through_from_pretrained(mini_artifacts):
         vision={"kind": "clip", "pretrained": str(out / "clip_vision"), "st_adapter_dim": 8, "pool_tokens": 4},
         spatial={"config": {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}, "dim": 16, "num_heads": 2,
                  "encoder": "resnet50", "pretrained": str(out / "resnet50"), "num_p_adapters": 2},
-        projection={"type": "linear"},
+        projection={"type": "linear", "pretrained": str(out / "projection")},
         llm={"pretrained": str(out / "llm")},
         detector={"dim": 16, "num_heads": 2},
     )
@@ -87,6 +87,53 @@ def test_model_loads_stage0_weights_through_from_pretrained(mini_artifacts):
                 found += 1
     assert found >= len(ref) - 2  # every ViT tensor (a pooler-free tower) is found in the model
     assert model.llm.tokenizer.bos_token_id is not None
+    from safetensors.torch import load_file
+
+    proj = load_file(out / "projection" / "model.safetensors")
+    assert torch.equal(model.projection.proj.weight.detach(), proj["weight"])   # the aligned projection
+    assert torch.equal(model.projection.proj.bias.detach(), proj["bias"])
+    assert model.projection.proj.weight.requires_grad                          # ... and it keeps training
+
+
+def test_stage0_visual_tokens_are_the_models_own(mini_artifacts):
+    """The projection is aligned on the tokens the fine-tuned model will compute for the same frame."""
+    import numpy as np
+
+    from hilmd.artifacts import keyframe_features
+    from hilmd.model import HiLMD
+
+    out, _ = mini_artifacts
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (2 * 3, 64, 64, 3), dtype=np.uint8)          # 2 clips x 3 frames
+    feats = keyframe_features({"images": frames}, out / "clip_vision", Stage0Recipe(**MINI))
+    model = HiLMD(vision={"kind": "clip", "pretrained": str(out / "clip_vision"), "st_adapter": False,
+                          "pool_tokens": 4, "num_frames": 1},
+                  spatial={"config": {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}, "dim": 16,
+                           "num_heads": 2, "num_p_adapters": 2},
+                  projection={"type": "linear"}, llm={"pretrained": str(out / "llm")},
+                  detector={"dim": 16, "num_heads": 2}).eval()
+    video = torch.from_numpy(frames[2::3]).permute(0, 3, 1, 2).float()[:, None] / 255.0
+    hr = torch.rand(2, 1, 3, 64, 64)
+    with torch.no_grad():
+        spatial = torch.cat(model.spatial_encoder(hr), dim=1)
+        v = model.vision(video, spatial)                 # P-Adapters start at alpha = 0: the identity
+    assert feats.shape == v.shape == (2, 4, model.vision.dim)
+    assert torch.allclose(feats, v, atol=1e-5)
+
+
+def test_linear_projection_loads_a_minigpt4_checkpoint_and_rejects_a_wrong_shape(tmp_path):
+    from hilmd.model.projection import LinearProjection
+
+    w, b = torch.randn(6, 4), torch.randn(6)
+    torch.save({"model": {"llama_proj.weight": w, "llama_proj.bias": b, "other": torch.zeros(1)}},
+               tmp_path / "minigpt4.pth")
+    proj = LinearProjection(4, 6, num_tokens=2)
+    proj.load_pretrained(tmp_path / "minigpt4.pth")
+    assert torch.equal(proj.proj.weight.detach(), w) and torch.equal(proj.proj.bias.detach(), b)
+    with pytest.raises(ValueError, match="does not fit"):
+        LinearProjection(5, 6, num_tokens=2).load_pretrained(tmp_path / "minigpt4.pth")
+    with pytest.raises(FileNotFoundError, match="model.safetensors"):
+        LinearProjection(4, 6, num_tokens=2).load_pretrained(tmp_path)
 
 
 def test_ensure_artifacts_is_cached(mini_artifacts, monkeypatch):

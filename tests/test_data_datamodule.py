@@ -156,3 +156,28 @@ def test_data_configs_name_real_arguments():
         cls = getattr(importlib.import_module(mod), name)
         params = set(inspect.signature(cls.__init__).parameters)
         assert set(d["init_args"]) <= params, (p.name, set(d["init_args"]) - params)
+
+
+def test_frame_cache_returns_bit_identical_samples(root, monkeypatch):
+    plain, cached = _dm(root), _dm(root, cache_frames=True)
+    plain.setup("fit")
+    cached.setup("fit")
+    ds, ref = cached.datasets["train"], plain.datasets["train"]
+    first = [ds[i] for i in range(3)]
+    calls = []
+    monkeypatch.setattr(ds.loader, "load", lambda *a, **k: calls.append(a))   # a second read must not decode
+    for i in range(3):
+        again, want = ds[i], ref[i]
+        for key in ("video", "hr"):
+            assert torch.equal(again[key], want[key]) and torch.equal(first[i][key], want[key])
+    assert calls == [] and len(ds.cache) == 3
+
+
+def test_shuffle_seed_follows_the_run_seed_unless_set(root, monkeypatch):
+    monkeypatch.setenv("PL_GLOBAL_SEED", "3")
+    assert _dm(root).shuffle_seed() == 3 and _dm(root, seed=5).shuffle_seed() == 5
+    order = lambda dm: [i for b in (dm.setup("fit"), dm.train_dataloader())[1] for i in b["id"]]  # noqa: E731
+    a, b = order(_dm(root)), order(_dm(root))
+    monkeypatch.setenv("PL_GLOBAL_SEED", "4")
+    c = order(_dm(root))
+    assert a == b and a != c and sorted(a) == sorted(c)

@@ -7,7 +7,7 @@ data:
     synthetic: {clips: 1000, seed: 0, width: 512, height: 320, frames: 6}
     video_size: 64
     num_frames: 5
-    hr_size: 256
+    hr_size: 192
     hr_frame: last
     num_hr_frames: 1
     batch_size: 16

@@ -1,5 +1,5 @@
 # Scale "tiny" (the default of `make table-*`): the synthetic DRAMA-format benchmark (DESIGN §4)
-# and the tiny substitutes pretrained offline by stage 0 (`make artifacts`, artifacts/tiny-v2):
+# and the tiny substitutes pretrained offline by stage 0 (`make artifacts`, artifacts/tiny-v3):
 # a tiny CLIP vision tower (4 blocks, 128 wide, 64² frames, 8² patches), a tiny Llama (4 layers,
 # 256 wide) with its own BPE tokenizer, tiny ResNet-50 / ViT-B backbones for Table HRES.
 # Sized so that one run of the full HiLM-D (fit, then test) takes a few minutes on a 2-core CPU.
@@ -8,7 +8,7 @@ model:
   init_args:
     vision:
       kind: clip
-      pretrained: artifacts/tiny-v2/clip_vision
+      pretrained: artifacts/tiny-v3/clip_vision
       config: null
       st_adapter_dim: 32
       pool_tokens: 16
@@ -18,9 +18,9 @@ model:
       num_heads: 4
     projection:
       type: linear
-      pretrained: null
+      pretrained: artifacts/tiny-v3/projection  # aligned with the LLM in stage 0 (MiniGPT-4's llama_proj)
     llm:
-      pretrained: artifacts/tiny-v2/llm
+      pretrained: artifacts/tiny-v3/llm
       tokenizer: null
       config: null
       dtype: null
@@ -30,12 +30,18 @@ model:
       dim: 128
       num_heads: 4
       num_bins: 100
+      # Two choices the paper does not make, so that boxes are learned in a few hundred CPU steps
+      # (docs/results.md has the measurements; the paper and the paper scale keep them off):
+      reference: true       # box centre relative to the attention's weighted token centre
+      token: answer_mean    # H = mean of the answer's hidden states (a 4-layer LM's eos state is weak)
+    loss:
+      giou_weight: 2.0      # DETR's GIoU term beside the paper's L1
     optim:
       lr_mllm: 1.0e-3
-      lr_spatial: 4.0e-3  # the paper's 1:4 ratio of the two groups
+      lr_spatial: 2.0e-3    # measured on the isolated detector: 4e-3 learned worse boxes than 2e-3
       warmup_steps: 20
     generation:
-      max_new_tokens: 48
+      max_new_tokens: 64    # the longest answer with a numeric box sentence is 62 tokens
 data:
   class_path: hilmd.data.DramaRolispDataModule
   init_args:
@@ -43,9 +49,10 @@ data:
     synthetic: {clips: 1000, seed: 0, width: 512, height: 320, frames: 6}
     video_size: 64
     num_frames: 5
-    hr_size: 256
+    hr_size: 192
     batch_size: 16
     num_workers: 1
+    cache_frames: true  # decoded frames kept in memory after the first epoch (~120 MB)
 trainer:
   accelerator: cpu
   devices: 1

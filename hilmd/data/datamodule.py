@@ -94,16 +94,30 @@ class Collate:
 class ClipDataset(Dataset):
     """Samples = dicts with id, image_id, caption, box (or None), keyframe / video / frames paths."""
 
-    def __init__(self, samples: list[dict], loader: ClipLoader, on_bad_sample: str = "error", prompt=None):
+    def __init__(self, samples: list[dict], loader: ClipLoader, on_bad_sample: str = "error", prompt=None,
+                 cache_frames: bool = False):
         self.samples, self.loader, self.on_bad_sample, self.prompt = samples, loader, on_bad_sample, prompt
+        # cache_frames: decoded, resized frames kept as uint8 after their first load (per worker
+        # process; persistent workers keep them across epochs). k/255 is recomputed exactly as the
+        # loader computes it, so a cached sample is bit-identical to a fresh one.
+        self.cache: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = {} if cache_frames else None
 
     def __len__(self):
         return len(self.samples)
 
+    def _frames(self, i: int, s: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.cache is not None and i in self.cache:
+            v, h = self.cache[i]
+            return v.float().div_(255.0), h.float().div_(255.0)
+        video, hr = self.loader.load(s.get("keyframe"), s.get("video"), s["id"], s.get("frames"))
+        if self.cache is not None:
+            self.cache[i] = (video.mul(255.0).round_().to(torch.uint8), hr.mul(255.0).round_().to(torch.uint8))
+        return video, hr
+
     def __getitem__(self, i):
         s = self.samples[i]
         try:
-            video, hr = self.loader.load(s.get("keyframe"), s.get("video"), s["id"], s.get("frames"))
+            video, hr = self._frames(i, s)
         except FrameError as e:
             if self.on_bad_sample == "skip":
                 warnings.warn(f"skipping sample: {e}", stacklevel=1)
@@ -127,8 +141,10 @@ class _ClipDataModule(L.LightningDataModule):
     def __init__(self, video_size: int = 224, num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last",
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
-                 prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False):
+                 prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
+                 cache_frames: bool = False):
         super().__init__()
+        self.cache_frames = bool(cache_frames)
         if on_bad_sample not in ("error", "skip"):
             raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
         self.loader = ClipLoader(video_size, num_frames, hr_size, hr_frame, num_hr_frames)
@@ -150,7 +166,7 @@ class _ClipDataModule(L.LightningDataModule):
         raise NotImplementedError
 
     def make_dataset(self, samples: list[dict]) -> Dataset:
-        return ClipDataset(samples, self.loader, self.on_bad_sample, self.prompt)
+        return ClipDataset(samples, self.loader, self.on_bad_sample, self.prompt, self.cache_frames)
 
     # -- Lightning ------------------------------------------------------------------------------
     def setup(self, stage: str | None = None) -> None:
@@ -279,9 +295,10 @@ class DramaRolispDataModule(_ClipDataModule):
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
                  prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
-                 build: dict | None = None):
+                 build: dict | None = None, cache_frames: bool = False):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
-                         on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory)
+                         on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory,
+                         cache_frames=cache_frames)
         self.drama_root = _expand(drama_root, "drama_root")
         self.rolisp_dir = _expand(rolisp_dir, "rolisp_dir") if rolisp_dir else self.drama_root / "rolisp"
         self.synthetic = dict(synthetic) if synthetic else None

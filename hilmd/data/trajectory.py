@@ -92,9 +92,11 @@ class TrajectoryQADataModule(_ClipDataModule):
                  num_frames: int = 5, hr_size: int = 1000, hr_frame: str = "last", num_hr_frames: int = 1,
                  batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
-                 prompt: str | None = QUESTION, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False):
+                 prompt: str | None = QUESTION, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
+                 cache_frames: bool = False):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
-                         on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory)
+                         on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory,
+                         cache_frames=cache_frames)
         if drama_root is None and traj_dir is None:
             raise ValueError("TrajectoryQADataModule needs traj_dir, or drama_root with the synthetic generator's data")
         self.drama_root = _expand(drama_root, "drama_root") if drama_root else None

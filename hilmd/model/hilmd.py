@@ -173,6 +173,8 @@ class HiLMD(L.LightningModule):
             if projection.instruction_aware:
                 raise ValueError("projection.instruction_aware needs projection.type: qformer")
             self.projection = LinearProjection(self.vision.dim, llm_dim, self.vision.num_tokens)
+            if projection.pretrained:
+                self.projection.load_pretrained(local_path(projection.pretrained))
         elif projection.type == "qformer":
             qformer = build_qformer(self.vision.dim, projection.config, local_path(projection.pretrained),
                                     projection.instruction_aware)

@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from torch import nn
 
@@ -22,6 +24,37 @@ class LinearProjection(nn.Module):
         self.proj = nn.Linear(vision_dim, llm_dim)
         self.num_tokens = num_tokens
         self.instruction_aware = False
+
+    def load_pretrained(self, path: str | Path) -> None:
+        """Start from an aligned projection (MiniGPT-4's ``llama_proj``; stage 0's ``projection/``).
+
+        ``path``: a folder with ``model.safetensors`` (keys ``weight``, ``bias``; stage 0 writes it) or
+        a ``.safetensors`` / ``.pth`` file; a MiniGPT-4 checkpoint (``{"model": {"llama_proj.weight": ...}}``)
+        works as it is. The layer keeps training (MiniGPT-4 fine-tunes its projection).
+        """
+        path = Path(path)
+        file = path / "model.safetensors" if path.is_dir() else path
+        if not file.is_file():
+            raise FileNotFoundError(f"projection.pretrained: no {file}")
+        if file.suffix == ".safetensors":
+            from safetensors.torch import load_file
+
+            state = load_file(str(file))
+        else:
+            state = torch.load(file, map_location="cpu", weights_only=True)
+            state = state.get("model", state)
+        for prefix in ("", "llama_proj.", "proj."):
+            if f"{prefix}weight" in state and f"{prefix}bias" in state:
+                w, b = state[f"{prefix}weight"], state[f"{prefix}bias"]
+                break
+        else:
+            raise KeyError(f"{file}: no weight/bias (or llama_proj.weight/bias) among {sorted(state)[:8]}")
+        if tuple(w.shape) != tuple(self.proj.weight.shape):
+            raise ValueError(f"{file}: projection weight {tuple(w.shape)} does not fit this model's "
+                             f"{tuple(self.proj.weight.shape)} (ViT width -> LLM width)")
+        with torch.no_grad():
+            self.proj.weight.copy_(w)
+            self.proj.bias.copy_(b)
 
     def forward(self, v: torch.Tensor, instruction: torch.Tensor | None = None,
                 instruction_mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -46,7 +46,7 @@ class ProjectionSettings:
     type: str = "linear"                        # linear | qformer
     num_query_tokens: int = 32
     config: dict | None = None                  # kwargs of a random Blip2QFormerConfig
-    pretrained: str | None = None               # local Q-Former directory
+    pretrained: str | None = None               # qformer: local Q-Former dir; linear: aligned projection
     frozen: bool | None = None                  # Q-Former weights frozen; null: frozen iff pretrained (MiniGPT-4)
     instruction_aware: bool = False             # InstructBLIP: the Q-Former sees the prompt
 
