@@ -239,3 +239,20 @@ def test_one_real_cell_runs_fit_then_test_at_smoke_scale(tmp_path):
     assert (cell / "config.yaml").is_file() and (cell / "run_info.json").is_file()
     assert "num_p_adapters: 3" in (cell / "config.yaml").read_text()
     assert 0 <= rec["metrics"]["miou"] <= 100 and "bleu4" in rec["metrics"]
+
+
+def test_a_changed_scale_overlay_makes_new_cells(tmp_path):
+    """Results of an older configs/scale/<scale>.yaml are never reused for the current one."""
+    import shutil
+
+    root = tmp_path / "repo"
+    for rel in ("sweeps/ablation-adapters.yaml", "sweeps/ablation-adapters.paper.yaml", "configs/scale/tiny.yaml",
+                "configs/hilmd.yaml", "configs/data/drama.yaml"):
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        if (ROOT / rel).is_file():
+            shutil.copy(ROOT / rel, root / rel)
+    before = [c.key for c in load_sweep(root / "sweeps/ablation-adapters.yaml", root).cells("tiny", [0])]
+    with open(root / "configs/scale/tiny.yaml", "a") as f:
+        f.write("\n# a change\n")
+    after = [c.key for c in load_sweep(root / "sweeps/ablation-adapters.yaml", root).cells("tiny", [0])]
+    assert len(before) == len(after) == 4 and set(before).isdisjoint(after)

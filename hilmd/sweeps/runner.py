@@ -11,8 +11,9 @@ Layout under ``<out>/<sweep>/``::
     sweep.json                     the last run's cells and their status
     table.md, table.csv, table.png, ordering.json
 
-A cell's key hashes its resolved overrides (row files inlined, scale values applied, config-file
-contents), base configs, flags, scale and seed. A cell is finished when its ``cell.json`` says
+A cell's key hashes its resolved overrides (row files inlined, scale values applied), the contents
+of every config file it composes (base configs, config-file cell values, the scale overlays: a
+changed ``configs/scale/tiny.yaml`` makes new cells, never reuses stale ones), flags, scale and seed. A cell is finished when its ``cell.json`` says
 ``done``; a rerun skips finished cells and reruns the others (a killed sweep leaves ``running``).
 ``cell.json`` is written atomically (temporary file + rename).
 """

@@ -289,6 +289,10 @@ class Sweep:
             else:
                 overrides[name] = value
         overrides = self.scale_values(overrides, scale)
+        # the files every cell composes: a cell run before one of them changed is another cell
+        for rel in list(self.base_configs) + self.scale_config(scale):
+            path = self.root / rel
+            contents[rel] = hashlib.sha1(path.read_bytes()).hexdigest() if path.is_file() else "missing"
         fingerprint = {
             "sweep": self.name,
             "base_configs": self.base_configs,
