@@ -56,7 +56,7 @@ data:
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 150
+  max_steps: 250
   num_sanity_val_steps: 0
   check_val_every_n_epoch: 1000
   log_every_n_steps: 10
