@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from hilmd.sweeps.spec import (
+    PAPER_SWEEPS,
     ROW_PARAM,
     is_row_file,
     load_row_file,
@@ -26,25 +27,7 @@ SWEEPS = sweep_files(ROOT / "sweeps")
 IDS = [p.stem for p in SWEEPS]
 PAPER = ROOT.parent / "shared" / "paper" / "000_f528695d2cb81440.txt"
 
-EXPECTED = {
-    "sota",
-    "ablation-modules",
-    "ablation-generator",
-    "versatility",
-    "ablation-frame",
-    "ablation-num-frames",
-    "ablation-joint",
-    "ablation-backbone",
-    "ablation-scales",
-    "ablation-adapters",
-    "ablation-alpha",
-    "ablation-detector",
-    "ablation-training",
-    "ablation-position",
-    "shikra-rd",
-    "open-loop",
-    "resolution",
-}
+EXPECTED = PAPER_SWEEPS
 
 
 def _raw(path: Path) -> dict:

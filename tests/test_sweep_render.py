@@ -9,29 +9,11 @@ from types import SimpleNamespace
 import pytest
 
 from hilmd.sweeps.render import build_table, our_value
-from hilmd.sweeps.spec import load_sweep, sweep_files
+from hilmd.sweeps.spec import PAPER_SWEEPS, load_sweep, sweep_files
 from hilmd.sweeps.stats import kendall_tau_b, mean_std
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_TABLES = {
-    "sota",
-    "ablation-modules",
-    "ablation-generator",
-    "versatility",
-    "ablation-frame",
-    "ablation-num-frames",
-    "ablation-joint",
-    "ablation-backbone",
-    "ablation-scales",
-    "ablation-adapters",
-    "ablation-alpha",
-    "ablation-detector",
-    "ablation-training",
-    "ablation-position",
-    "shikra-rd",
-    "open-loop",
-    "resolution",
-}
+PAPER_TABLES = PAPER_SWEEPS
 
 
 @pytest.mark.parametrize(

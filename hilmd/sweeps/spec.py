@@ -44,6 +44,12 @@ from typing import Any
 import yaml
 
 SCALES = ("smoke", "tiny", "paper")
+# the sweep files that are tables of the paper (sweeps/ holds others too, e.g. trends)
+PAPER_SWEEPS = frozenset({
+    "sota", "ablation-modules", "ablation-generator", "versatility", "ablation-frame", "ablation-num-frames",
+    "ablation-joint", "ablation-backbone", "ablation-scales", "ablation-adapters", "ablation-alpha",
+    "ablation-detector", "ablation-training", "ablation-position", "shikra-rd", "open-loop", "resolution",
+})
 SCALE_CONFIG = "configs/scale/{scale}.yaml"
 ROW_PARAM = "config"
 _SCALE_RE = re.compile(r"(^|/)configs/scale/[^/]+\.ya?ml$")
