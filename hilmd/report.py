@@ -3,7 +3,7 @@
 Assembles ``docs/results.md`` from what the sweep runner wrote -- never typed by hand: for each
 sweep, the command that produced it, the machine, the cells' wall times, the rendered table
 (``results/<name>/table.md``) and its chart (copied to ``docs/results/<name>.png``); and the
-stage-0 record (``artifacts/tiny-v1/stage0.json``).
+stage-0 record (``artifacts/<recipe>/stage0.json``).
 """
 
 from __future__ import annotations
@@ -88,6 +88,12 @@ def stage0_section(root: Path) -> str:
         f"| tokenizer | byte-level BPE | vocabulary {r['tokenizer']['vocab_size']} | {t['tokenizer']:.0f} s |",
         f"| llm | tiny Llama ({r['llm']['params'] / 1e6:.2f}M) LM on the ROLISP language | final loss "
         f"{r['llm']['final_loss']:.3f} | {t['llm']:.0f} s |",
+    ]
+    if "final_visual_loss" in r["llm"]:
+        rows.append(
+            f"| projection | linear CLIP → LLM, trained with the LLM on every other step (visual tokens in the "
+            f"image slot) | answer loss {r['llm']['final_visual_loss']:.3f} | (in llm) |")
+    rows += [
         f"| clip | tiny CLIP ({r['clip']['params'] / 1e6:.2f}M), contrastive | image→text top-1 "
         f"{r['clip']['image_to_text_acc']:.2f} (chance {r['clip']['chance_acc']:.3f}) | {t['clip']:.0f} s |",
         f"| resnet50 | ResNet-50-shaped ({r['resnet50']['params'] / 1e6:.2f}M), crop classification | train acc "

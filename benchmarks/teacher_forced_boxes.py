@@ -1,0 +1,71 @@
+"""Boxes of a trained run when H reads the reference answer instead of the generated one.
+
+``python benchmarks/teacher_forced_boxes.py RUN_DIR [RUN_DIR ...] [--split val|test] [--batches N]``
+
+RUN_DIR is a CLI run directory (``config.yaml`` + ``checkpoints/final.ckpt``; every sweep cell is
+one). The test metrics read H after generation, so a box can be wrong because the caption named
+the wrong object or because the detector could not find the object it was told about. This
+separates the two: with teacher forcing (the reference caption in the LLM's input, exactly the
+training pass) the mIoU measures localization given the right identification. Prints one line
+per run: the mIoU with generated captions (from ``test_metrics.json``) and with the reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+
+def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float:
+    from hilmd.cli import build_cli
+    from hilmd.model.detector import box_iou
+
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit"):
+        config.pop(key, None)
+    with tempfile.TemporaryDirectory() as scratch:
+        cfg = Path(scratch) / "config.yaml"
+        cfg.write_text(yaml.safe_dump(config))
+        cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled"],
+                        run=False)
+    model, dm = cli.model, cli.datamodule
+    state = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+    model.load_state_dict(state)
+    model.eval()
+    dm.text_processor = model.text_processor
+    dm.setup("test" if split == "test" else "fit")
+    loader = dm.test_dataloader() if split == "test" else dm.val_dataloader()
+    ious = []
+    with torch.no_grad():
+        for i, batch in enumerate(loader):
+            if batches is not None and i >= batches:
+                break
+            _, det = model(batch)
+            keep = batch["has_box"]
+            ious += box_iou(model.detector.predict(det)[keep], batch["box"][keep].float()).tolist()
+    return 100 * float(np.mean(ious))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--split", default="test", choices=["val", "test"])
+    ap.add_argument("--batches", type=int, default=None)
+    a = ap.parse_args(argv)
+    for run in a.runs:
+        metrics = json.loads((run / "test_metrics.json").read_text()) if (run / "test_metrics.json").is_file() else {}
+        tf = teacher_forced_miou(run, a.split, a.batches)
+        print(f"{run.name}: mIoU generated {metrics.get('miou', float('nan')):.1f}  "
+              f"teacher-forced ({a.split}) {tf:.1f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
