@@ -68,22 +68,14 @@ def _calls(log: Path) -> list[str]:
     return [line for line in log.read_text().splitlines() if line]
 
 
+def _sweep_command(out: Path, *extra) -> list[str]:
+    """``python -m hilmd.sweep run`` on the adapters sweep at smoke scale, without stage 0."""
+    return [sys.executable, "-m", "hilmd.sweep", "run", str(SWEEP), "--scale", "smoke", "--out", str(out),
+            "--no-artifacts", *extra]
+
+
 def _runner(fake, *extra, env=None):
-    cmd = [
-        sys.executable,
-        "-m",
-        "hilmd.sweep",
-        "run",
-        str(SWEEP),
-        "--scale",
-        "smoke",
-        "--out",
-        str(fake["out"]),
-        "--no-artifacts",
-        "--cli",
-        " ".join(fake["cli"]),
-        *extra,
-    ]
+    cmd = _sweep_command(fake["out"], "--cli", " ".join(fake["cli"]), *extra)
     return subprocess.run(
         cmd, cwd=ROOT, env={**fake["env"], **(env or {})}, capture_output=True, text=True, timeout=60
     )
@@ -214,22 +206,7 @@ def test_one_real_cell_runs_fit_then_test_at_smoke_scale(tmp_path):
             pytest.skip(f"{mod} is not written yet")
     env = {k: v for k, v in os.environ.items() if k != "HILMD_SWEEP_CLI"}
     env.update(WANDB_MODE="disabled", HILMD_HOME=str(tmp_path))
-    cmd = [
-        sys.executable,
-        "-m",
-        "hilmd.sweep",
-        "run",
-        str(SWEEP),
-        "--scale",
-        "smoke",
-        "--out",
-        str(tmp_path / "results"),
-        "--only",
-        "3",
-        "--no-artifacts",
-        "--timeout",
-        "300",
-    ]
+    cmd = _sweep_command(tmp_path / "results", "--only", "3", "--timeout", "300")
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=360)
     recs = list((tmp_path / "results" / "ablation-adapters").glob("*/cell.json"))
     assert len(recs) == 1
