@@ -117,5 +117,5 @@ table-trends: install ## the paper's findings side by side (HRS, detector, HR fr
 	$(call hilmd_sweep,trends)
 
 .PHONY: report
-report: install ## docs/results.md from the finished sweeps' records under results/ (never typed by hand)
-	$(PY) -m hilmd.report --results $(SWEEP_OUT)
+report: install ## docs/results.md from the finished sweeps' records (+ docs/results_notes.md); REPORT_SWEEPS=trends to choose
+	$(PY) -m hilmd.report --results $(SWEEP_OUT) $(if $(wildcard docs/results_notes.md),--intro docs/results_notes.md) $(if $(REPORT_SWEEPS),--sweeps $(REPORT_SWEEPS))
