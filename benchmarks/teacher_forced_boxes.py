@@ -23,7 +23,8 @@ import torch
 import yaml
 
 
-def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float:
+def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float | None:
+    """None when the run has no detector head (its boxes are written as text: nothing to force)."""
     from hilmd.cli import build_cli
     from hilmd.model.detector import box_iou
 
@@ -36,6 +37,8 @@ def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float:
         cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled"],
                         run=False)
     model, dm = cli.model, cli.datamodule
+    if model.detector is None:
+        return None
     state = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=False)["state_dict"]
     model.load_state_dict(state)
     model.eval()
@@ -62,8 +65,9 @@ def main(argv=None) -> int:
     for run in a.runs:
         metrics = json.loads((run / "test_metrics.json").read_text()) if (run / "test_metrics.json").is_file() else {}
         tf = teacher_forced_miou(run, a.split, a.batches)
+        forced = "no detector head" if tf is None else f"{tf:.1f}"
         print(f"{run.name}: mIoU generated {metrics.get('miou', float('nan')):.1f}  "
-              f"teacher-forced ({a.split}) {tf:.1f}", flush=True)
+              f"teacher-forced ({a.split}) {forced}", flush=True)
     return 0
 
 
