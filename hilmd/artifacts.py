@@ -285,11 +285,10 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
         t = max(len(r) for r in rows)
         ids = torch.full((len(idx), t), tokenizer.pad_token_id)
         labels = torch.full((len(idx), t), IGNORE_INDEX)
+        mask = torch.zeros_like(ids)
         for r, (i, row) in enumerate(zip(idx, rows)):
             ids[r, : len(row)] = torch.tensor(row)
             labels[r, : len(row)] = torch.tensor(row if kind == "text" else vis_enc[i].labels)
-        mask = torch.zeros_like(ids)
-        for r, row in enumerate(rows):
             mask[r, : len(row)] = 1
         if kind == "text":
             loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss

@@ -59,20 +59,22 @@ def _area(x: torch.Tensor) -> torch.Tensor:
     return (x[..., 2:] - x[..., :2]).clamp(min=0).prod(-1)
 
 
-def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """IoU of matching xyxy boxes, a and b broadcastable ... x 4."""
+def _inter_union(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     lt = torch.maximum(a[..., :2], b[..., :2])
     rb = torch.minimum(a[..., 2:], b[..., 2:])
     inter = (rb - lt).clamp(min=0).prod(-1)
-    return inter / (_area(a) + _area(b) - inter).clamp(min=1e-9)
+    return inter, _area(a) + _area(b) - inter
+
+
+def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """IoU of matching xyxy boxes, a and b broadcastable ... x 4."""
+    inter, union = _inter_union(a, b)
+    return inter / union.clamp(min=1e-9)
 
 
 def generalized_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """GIoU = IoU - |C minus (A u B)| / |C| of matching xyxy boxes (C: the smallest enclosing box), in [-1, 1]."""
-    lt = torch.maximum(a[..., :2], b[..., :2])
-    rb = torch.minimum(a[..., 2:], b[..., 2:])
-    inter = (rb - lt).clamp(min=0).prod(-1)
-    union = _area(a) + _area(b) - inter
+    inter, union = _inter_union(a, b)
     hull = _area(torch.cat([torch.minimum(a[..., :2], b[..., :2]), torch.maximum(a[..., 2:], b[..., 2:])], -1))
     return inter / union.clamp(min=1e-9) - (hull - union) / hull.clamp(min=1e-9)
 

@@ -379,8 +379,8 @@ class HiLMD(L.LightningModule):
             return list(scales), self.spatial_encoder.token_positions(scales[0].device)
         return [z_v], None
 
-    def _run_detector(self, h: torch.Tensor | None, feats: tuple) -> dict:
-        feats, positions = feats
+    def _run_detector(self, h: torch.Tensor | None, feats: list[torch.Tensor] | None,
+                      positions: list[torch.Tensor] | None) -> dict:
         if self.criterion.detach_detector_inputs:
             h = h.detach() if h is not None else None
             feats = [f.detach() for f in feats] if feats is not None else None
@@ -412,7 +412,7 @@ class HiLMD(L.LightningModule):
                     else:
                         pos = torch.where(supervised, idx, labels.shape[1]).min(dim=1).values - 1
                     h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
-            det_out = self._run_detector(h, self._detector_features(z_v, scales))
+            det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             has_box = batch["has_box"]
             if bool(has_box.any()):
                 sel = {k: v[has_box] for k, v in det_out.items()}
@@ -447,7 +447,7 @@ class HiLMD(L.LightningModule):
             h = None
             if self.detector.uses_query:
                 h = self._hidden_after_generation(emb, attn, gen, lengths)
-            det_out = self._run_detector(h, self._detector_features(z_v, scales))
+            det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             boxes = self.detector.predict(det_out).clamp(0, 1).tolist()
         preds = []
         for i in range(b):

@@ -176,10 +176,14 @@ class HRSEncoder(nn.Module):
         return scales
 
 
+def _centres(n: int, device=None) -> torch.Tensor:
+    """The centres of n equal cells of [0, 1]."""
+    return (torch.arange(n, device=device, dtype=torch.float32) + 0.5) / n
+
+
 def grid_centres(h: int, w: int, device=None) -> torch.Tensor:
     """(x, y) of the cell centres of an h x w grid in [0, 1], row-major (the flattening order), hw x 2."""
-    ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h
-    xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w
+    ys, xs = _centres(h, device), _centres(w, device)
     return torch.stack([xs[None, :].expand(h, w), ys[:, None].expand(h, w)], dim=-1).reshape(h * w, 2)
 
 
@@ -196,8 +200,7 @@ def sincos_position(h: int, w: int, dim: int, device=None, dtype=None) -> torch.
         raise ValueError(f"the position code needs dim divisible by 4, got {dim}")
     n = dim // 4
     freq = torch.exp(torch.arange(n, device=device, dtype=torch.float32) * (-math.log(1000.0) / max(n - 1, 1)))
-    ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h
-    xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w
+    ys, xs = _centres(h, device), _centres(w, device)
     ay = 2 * math.pi * ys[:, None] * freq[None] * 4                       # h x n
     ax = 2 * math.pi * xs[:, None] * freq[None] * 4                       # w x n
     code = torch.cat([
