@@ -1,0 +1,70 @@
+"""The ROLISP caption, part by part: is each of its three sentences right?
+
+A ROLISP answer is three sentences: the risk object and what it does, the ego car's intention and
+the suggestion. BLEU and CIDEr score the words; most of them are the same fixed frame in every
+caption, so a model that writes one plausible caption for every clip scores well on them (the tiny
+scale's stage-0 model, untrained, has B4 50.7). This module asks the question the n-gram metrics
+blur: how often is each sentence exactly right, against the accuracy of always writing the test
+split's most frequent sentence, and how many of the generated captions are one and the same.
+
+``part_accuracy(predictions, references)`` -> a dict of percentages (see its docstring);
+``benchmarks/caption_accuracy.py`` prints it for trained runs.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from collections.abc import Mapping, Sequence
+
+PARTS = ("risk", "intention", "suggestion")
+_SENTENCE_END = re.compile(r"(?<=\.)\s+")
+
+
+def sentences(caption: str) -> list[str]:
+    """The caption's sentences, lower-cased and whitespace-normalised (a box sentence appended by a
+    numeric-box answer is a fourth sentence and is not scored)."""
+    text = " ".join(caption.lower().split())
+    return [s for s in _SENTENCE_END.split(text) if s]
+
+
+def _object(sentence: str) -> str:
+    """The risk sentence up to the object's name, e.g. 'there is blue van' of 'there is blue van
+    cutting into the ego lane.': the first four words (colour and kind in the ROLISP language)."""
+    return " ".join(sentence.split()[:4])
+
+
+def part_accuracy(predictions: Mapping[str, str], references: Mapping[str, str]) -> dict[str, float]:
+    """Exact-match accuracy (%) of each part over the clips of ``references`` (id -> caption).
+
+    Keys: ``risk``, ``intention``, ``suggestion`` (the whole sentence right), ``object`` (the risk
+    sentence's first four words: the object's colour and kind), ``all`` (all three sentences),
+    each with a ``<key>_prior`` twin (the accuracy of always writing the most frequent reference
+    sentence, the floor a model must beat to be reading the clip), ``distinct`` (distinct generated
+    captions, a count) and ``mode_share`` (% of the clips that got the most frequent generated
+    caption). A clip without a prediction counts as wrong; ``missing`` counts them.
+    """
+    if not references:
+        raise ValueError("part_accuracy: no reference captions")
+    refs = {k: sentences(v) + [""] * 3 for k, v in references.items()}
+    hyps = {k: sentences(predictions[k]) + [""] * 3 if k in predictions else [""] * 3 for k in references}
+    n = len(refs)
+    out: dict[str, float] = {}
+    getters = {"risk": lambda s: s[0], "intention": lambda s: s[1], "suggestion": lambda s: s[2],
+               "object": lambda s: _object(s[0]), "all": lambda s: tuple(s[:3])}
+    for key, get in getters.items():
+        out[key] = 100.0 * sum(get(hyps[k]) == get(refs[k]) for k in refs) / n
+        most = Counter(get(r) for r in refs.values()).most_common(1)[0][1]
+        out[key + "_prior"] = 100.0 * most / n
+    generated = Counter(" ".join(predictions[k].lower().split()) for k in references if k in predictions)
+    out["distinct"] = float(len(generated))
+    out["mode_share"] = 100.0 * (generated.most_common(1)[0][1] if generated else 0) / n
+    out["missing"] = float(sum(k not in predictions for k in references))
+    return out
+
+
+def summarize(rows: Sequence[dict[str, float]]) -> dict[str, tuple[float, float]]:
+    """Mean and population standard deviation of each key over runs (e.g. the seeds of a row)."""
+    import numpy as np
+
+    return {k: (float(np.mean([r[k] for r in rows])), float(np.std([r[k] for r in rows]))) for k in rows[0]}

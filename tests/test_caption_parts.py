@@ -1,0 +1,83 @@
+"""hilmd.evaluation.parts: per-sentence exact-match accuracy of ROLISP captions, with its prior."""
+
+import pytest
+
+from hilmd.evaluation.parts import part_accuracy, sentences, summarize
+
+REFS = {
+    "a": "there is blue van cutting into the ego lane. The ego car may move straight ahead. Please need to halt.",
+    "b": "there is red sedan slowing down in the ego lane. The ego car may move straight ahead. Please need to halt.",
+    "c": "there is pedestrian wearing gray shirt crossing the road in front of the ego car. The ego car may "
+         "move straight ahead. Please kindly give way.",
+    "d": "there is row of traffic cones in front of the ego car. The ego car may move to the left. "
+         "Please with care, navigate around the important object.",
+}
+
+
+def test_sentences_split_on_full_stops_only():
+    s = sentences("There is X.  The ego car may turn.\nPlease with care, navigate around it.")
+    assert s == ["there is x.", "the ego car may turn.", "please with care, navigate around it."]
+
+
+def test_perfect_predictions_score_100_and_the_prior_is_the_most_frequent_sentence():
+    acc = part_accuracy(dict(REFS), REFS)
+    for key in ("risk", "intention", "suggestion", "object", "all"):
+        assert acc[key] == 100.0
+    assert acc["intention_prior"] == 75.0          # "move straight ahead" in 3 of 4
+    assert acc["suggestion_prior"] == 50.0         # "need to halt" in 2 of 4
+    assert acc["risk_prior"] == 25.0 and acc["object_prior"] == 25.0
+    assert acc["distinct"] == 4 and acc["mode_share"] == 25.0 and acc["missing"] == 0
+
+
+def test_a_collapsed_model_scores_its_caption_s_share_and_missing_clips_count_as_wrong():
+    one = REFS["c"]
+    preds = {k: one for k in ("a", "b", "c")}                       # "d" has no prediction
+    acc = part_accuracy(preds, REFS)
+    assert acc["risk"] == 25.0 and acc["suggestion"] == 25.0        # right for "c" only
+    assert acc["intention"] == 75.0                                 # a, b, c all move straight ahead
+    assert acc["object"] == 25.0 and acc["all"] == 25.0
+    assert acc["distinct"] == 1 and acc["mode_share"] == 75.0 and acc["missing"] == 1
+
+
+def test_object_is_colour_and_kind_not_the_action():
+    preds = dict(REFS, a="there is blue van driving away from the ego car in the ego lane. "
+                         "The ego car may move straight ahead. Please track the vehicle in front.")
+    acc = part_accuracy(preds, REFS)
+    assert acc["object"] == 100.0 and acc["risk"] == 75.0 and acc["suggestion"] == 75.0
+
+
+def test_summarize_and_empty_references():
+    s = summarize([{"risk": 10.0}, {"risk": 30.0}])
+    assert s["risk"] == pytest.approx((20.0, 10.0))
+    with pytest.raises(ValueError, match="no reference"):
+        part_accuracy({}, {})
+
+
+def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "caption_accuracy", Path(__file__).parents[1] / "benchmarks" / "caption_accuracy.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rolisp = tmp_path / "data" / "rolisp"
+    rolisp.mkdir(parents=True)
+    (rolisp / "test.json").write_text(json.dumps({"annotations": [
+        {"image_id": k, "caption": v} for k, v in REFS.items()]}))
+    for seed, caption in ((0, REFS["c"]), (1, REFS["a"])):
+        run = tmp_path / f"ours-seed{seed}-0123abcd{seed}"
+        run.mkdir()
+        (run / "config.yaml").write_text(f"data:\n  init_args:\n    drama_root: {tmp_path / 'data'}\n")
+        (run / "test_predictions.json").write_text(json.dumps([{"image_id": k, "caption": caption} for k in REFS]))
+    assert bench.main([str(p) for p in sorted(tmp_path.glob("ours-*"))] + ["--by-row"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    row = next(line for line in out if line.startswith("ours "))
+    # suggestion: seed 0 writes c's for all (25 %), seed 1 a's "halt" (50 %): 37.5 ± 12.5
+    assert "37.5 ± 12.5" in row and " 1 " in row
+    bad = tmp_path / "bad-seed0-00"
+    bad.mkdir()
+    (bad / "test_predictions.json").write_text(json.dumps([{"caption": "x"}]))
+    with pytest.raises(ValueError, match="prediction record 0 has no image_id"):
+        bench.main([str(bad), "--references", str(rolisp / "test.json")])
