@@ -14,33 +14,11 @@ are (distinct captions, share of the most frequent one).
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from pathlib import Path
 
-import yaml
-
-from hilmd.evaluation.parts import part_accuracy, summarize
-
-COLUMNS = ("object", "risk", "intention", "suggestion")
-
-
-def references_of(run: Path) -> Path:
-    data = yaml.safe_load((run / "config.yaml").read_text())["data"]["init_args"]
-    root = Path(data["rolisp_dir"]) if data.get("rolisp_dir") else Path(data["drama_root"]) / "rolisp"
-    return root / "test.json"
-
-
-def load_captions(path: Path, what: str) -> dict[str, str]:
-    items = json.loads(path.read_text())
-    items = items["annotations"] if isinstance(items, dict) else items
-    out = {}
-    for k, item in enumerate(items):
-        if "image_id" not in item or "caption" not in item:
-            raise ValueError(f"{path}: {what} record {k} has no image_id / caption")
-        out[item["image_id"]] = item["caption"]
-    return out
+from hilmd.evaluation.parts import COLUMNS, run_accuracy, summarize
 
 
 def row_name(run: Path) -> str:
@@ -56,10 +34,7 @@ def main(argv=None) -> int:
     results: dict[str, list[dict]] = {}
     prior = None
     for run in a.runs:
-        ref_path = a.references or references_of(run)
-        refs = load_captions(ref_path, "reference")
-        preds = load_captions(run / "test_predictions.json", "prediction")
-        acc = part_accuracy(preds, refs)
+        acc = run_accuracy(run, a.references)
         prior = prior or acc
         results.setdefault(row_name(run) if a.by_row else run.name, []).append(acc)
     width = max(len(k) for k in results)

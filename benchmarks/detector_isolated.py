@@ -1,7 +1,7 @@
 """The detector taken apart: the HRS encoder + query-aware detector alone, on the tiny benchmark.
 
 ``python benchmarks/detector_isolated.py [--steps 300] [--hr 192] [--query text|llm_mean|llm_eos|detr]
-[--reference] [--giou 2] [--encoder hrs_resnet|none] [--lr 2e-3] [--seed 0]``
+[--reference] [--giou 2] [--encoder hrs_resnet|none] [--hr-frame last|first|middle] [--lr 2e-3] [--seed 0]``
 
 No LLM generation, no caption loss: the query is the reference caption (``text``: a bag of learned
 word embeddings; ``llm_mean`` / ``llm_eos``: the frozen stage-0 LLM's last hidden states over the
@@ -31,8 +31,9 @@ from hilmd.model.detector import QueryAwareDetector, box_iou
 from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
 
 
-def load_split(root: str, hr: int) -> dict:
-    dm = DramaRolispDataModule(root, video_size=32, hr_size=hr, batch_size=64, num_workers=1, shuffle=False)
+def load_split(root: str, hr: int, hr_frame: str = "last") -> dict:
+    dm = DramaRolispDataModule(root, video_size=32, hr_size=hr, hr_frame=hr_frame, batch_size=64, num_workers=1,
+                               shuffle=False)
     dm.text_processor = tiny_text_processor()
     dm.setup("fit")
     out = {}
@@ -101,10 +102,12 @@ def main(argv=None) -> None:
     ap.add_argument("--reference", action="store_true", help="box centre relative to the attention's reference point")
     ap.add_argument("--query", default="text", choices=["text", "llm_mean", "llm_eos", "detr"])
     ap.add_argument("--encoder", default="hrs_resnet", choices=["hrs_resnet", "none"])
+    ap.add_argument("--hr-frame", default="last", choices=["last", "first", "middle"],
+                    help="which frame of the clip is the HR frame (the boxes are the last frame's)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
-    data = load_split(a.data, a.hr)
+    data = load_split(a.data, a.hr, a.hr_frame)
     frames, boxes, captions = data["train"]
     query = TextQuery(captions) if a.query in ("text", "detr") else LLMQuery(a.llm, a.query)
     cfg = {"widths": [32, 64, 128, 256], "depths": [1, 1, 1, 1]} if a.encoder == "hrs_resnet" else {}

@@ -2,8 +2,9 @@
 
 Assembles ``docs/results.md`` from what the sweep runner wrote -- never typed by hand: for each
 sweep, the command that produced it, the machine, the cells' wall times, the rendered table
-(``results/<name>/table.md``) and its chart (copied to ``docs/results/<name>.png``); and the
-stage-0 record (``artifacts/<recipe>/stage0.json``).
+(``results/<name>/table.md``) and its chart (copied to ``docs/results/<name>.png``), the captions
+part by part (``hilmd.evaluation.parts``, from the cells' test predictions); and the stage-0
+record (``artifacts/<recipe>/stage0.json``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ def _cells(sweep_dir: Path) -> list[dict]:
     cells = []
     for p in sorted(sweep_dir.glob("*/cell.json")):
         try:
-            cells.append(json.loads(p.read_text()))
+            cells.append(dict(json.loads(p.read_text()), _dir=str(p.parent)))
         except json.JSONDecodeError:
             continue
     return cells
@@ -71,7 +72,38 @@ def sweep_section(name: str, results: Path, docs_dir: Path) -> str:
         docs_dir.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(png, docs_dir / f"{name}.png")
         lines += ["", f"![{name}](results/{name}.png)"]
+    parts = captions_section(done, table.read_text())
+    if parts:
+        lines += ["", parts]
     return "\n".join(lines) + "\n"
+
+
+def captions_section(cells: list[dict], table: str = "") -> str:
+    """The cells' generated captions, sentence by sentence (``hilmd.evaluation.parts``), rows in the
+    order of ``table``; empty when no cell kept its test predictions or its test split is not on
+    this machine."""
+    from hilmd.evaluation.parts import parts_table, references_of, run_accuracy
+
+    rows: dict[str, list[dict]] = {}
+    for c in cells:
+        run = Path(c["_dir"])
+        if not (run / "test_predictions.json").is_file() or not (run / "config.yaml").is_file():
+            continue
+        refs = references_of(run)
+        if not refs.is_absolute():
+            refs = project_root() / refs
+        if not refs.is_file():
+            continue
+        rows.setdefault(c.get("label") or run.name, []).append(run_accuracy(run, refs))
+    if not rows:
+        return ""
+    place = {label: table.find(f"| {label} |") % (len(table) + 1) for label in rows}   # not found: last
+    rows = dict(sorted(rows.items(), key=lambda kv: place[kv[0]]))
+    return ("Captions, part by part (exact match of each sentence against the reference, %, mean ± std "
+            "over seeds; *object* is the risk object's colour and kind; the first line is the accuracy of "
+            "writing the test split's most frequent sentence every time; "
+            "`python benchmarks/caption_accuracy.py --by-row results/<sweep>/*-seed*/`):\n\n"
+            + parts_table(rows))
 
 
 def stage0_section(root: Path) -> str:

@@ -8,14 +8,17 @@ blur: how often is each sentence exactly right, against the accuracy of always w
 split's most frequent sentence, and how many of the generated captions are one and the same.
 
 ``part_accuracy(predictions, references)`` -> a dict of percentages (see its docstring);
-``benchmarks/caption_accuracy.py`` prints it for trained runs.
+``benchmarks/caption_accuracy.py`` prints it for trained runs, ``python -m hilmd.report`` puts a
+table of it under each sweep (``parts_table``).
 """
 
 from __future__ import annotations
 
+import json
 import re
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 PARTS = ("risk", "intention", "suggestion")
 _SENTENCE_END = re.compile(r"(?<=\.)\s+")
@@ -68,3 +71,48 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, tuple[float, float]
     import numpy as np
 
     return {k: (float(np.mean([r[k] for r in rows])), float(np.std([r[k] for r in rows]))) for k in rows[0]}
+
+
+COLUMNS = ("object", "risk", "intention", "suggestion")
+
+
+def references_of(run: Path) -> Path:
+    """The ROLISP test file a CLI run directory was tested on (its ``config.yaml``'s data block)."""
+    import yaml
+
+    data = yaml.safe_load((Path(run) / "config.yaml").read_text())["data"]["init_args"]
+    root = Path(data["rolisp_dir"]) if data.get("rolisp_dir") else Path(data["drama_root"]) / "rolisp"
+    return root / "test.json"
+
+
+def load_captions(path: Path, what: str) -> dict[str, str]:
+    """image_id -> caption of a ROLISP file or a ``*_predictions.json`` list; a record without
+    either key is an error naming the file and the record."""
+    items = json.loads(Path(path).read_text())
+    items = items["annotations"] if isinstance(items, dict) else items
+    out = {}
+    for k, item in enumerate(items):
+        if "image_id" not in item or "caption" not in item:
+            raise ValueError(f"{path}: {what} record {k} has no image_id / caption")
+        out[item["image_id"]] = item["caption"]
+    return out
+
+
+def run_accuracy(run: Path, references: Path | None = None) -> dict[str, float]:
+    """``part_accuracy`` of one run directory's ``test_predictions.json`` against its test split."""
+    refs = load_captions(references or references_of(run), "reference")
+    return part_accuracy(load_captions(Path(run) / "test_predictions.json", "prediction"), refs)
+
+
+def parts_table(rows: Mapping[str, Sequence[dict[str, float]]]) -> str:
+    """Markdown: one line per row label (mean ± std over its runs), under the prior's line."""
+    first = next(iter(rows.values()))[0]
+    head = "| Row | " + " | ".join(COLUMNS) + " | distinct captions | most frequent caption |"
+    lines = [head, "|---" * (len(COLUMNS) + 3) + "|",
+             "| *always the most frequent sentence* | "
+             + " | ".join(f"{first[c + '_prior']:.1f}" for c in COLUMNS) + " | 1 | 100 % |"]
+    for label, runs in rows.items():
+        s = summarize(runs)
+        lines.append(f"| {label} | " + " | ".join(f"{s[c][0]:.1f} ± {s[c][1]:.1f}" for c in COLUMNS)
+                     + f" | {s['distinct'][0]:.0f} | {s['mode_share'][0]:.0f} % |")
+    return "\n".join(lines)
