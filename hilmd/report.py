@@ -90,15 +90,16 @@ def captions_section(cells: list[dict], table: str = "") -> str:
         if not (run / "test_predictions.json").is_file() or not (run / "config.yaml").is_file():
             continue
         refs = references_of(run)
-        if not refs.is_absolute():
-            refs = project_root() / refs
         if not refs.is_file():
             continue
         rows.setdefault(c.get("label") or run.name, []).append(run_accuracy(run, refs))
     if not rows:
         return ""
-    place = {label: table.find(f"| {label} |") % (len(table) + 1) for label in rows}   # not found: last
-    rows = dict(sorted(rows.items(), key=lambda kv: place[kv[0]]))
+    def place(label: str) -> int:   # where the row is in the rendered table; a row not there goes last
+        at = table.find(f"| {label} |")
+        return at if at >= 0 else len(table)
+
+    rows = dict(sorted(rows.items(), key=lambda kv: place(kv[0])))
     return ("Captions, part by part (exact match of each sentence against the reference, %, mean ± std "
             "over seeds; *object* is the risk object's colour and kind; the first line is the accuracy of "
             "writing the test split's most frequent sentence every time; "

@@ -77,12 +77,15 @@ COLUMNS = ("object", "risk", "intention", "suggestion")
 
 
 def references_of(run: Path) -> Path:
-    """The ROLISP test file a CLI run directory was tested on (its ``config.yaml``'s data block)."""
+    """The ROLISP test file a CLI run directory was tested on (its ``config.yaml``'s data block; a
+    relative path there is relative to the project root, where the CLI runs)."""
     import yaml
+
+    from hilmd.env import project_root
 
     data = yaml.safe_load((Path(run) / "config.yaml").read_text())["data"]["init_args"]
     root = Path(data["rolisp_dir"]) if data.get("rolisp_dir") else Path(data["drama_root"]) / "rolisp"
-    return root / "test.json"
+    return (root if root.is_absolute() else project_root() / root) / "test.json"
 
 
 def load_captions(path: Path, what: str) -> dict[str, str]:
