@@ -81,3 +81,16 @@ def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsy
     (bad / "test_predictions.json").write_text(json.dumps([{"caption": "x"}]))
     with pytest.raises(ValueError, match="prediction record 0 has no image_id"):
         bench.main([str(bad), "--references", str(rolisp / "test.json")])
+
+
+def test_compute_metrics_reports_the_parts_by_default():
+    from hilmd.evaluation import DEFAULT_METRICS, compute_metrics
+
+    anns = [{"id": i, "caption": REFS[k]} for i, k in enumerate(REFS)]
+    preds = [{"id": 0, "caption": REFS["a"]}, {"id": 1, "caption": REFS["a"]}, {"id": 2, "caption": REFS["c"]}]
+    m = compute_metrics(anns, preds, metrics=["caption_parts"])
+    # a right, b gets a's caption (intention and suggestion right), c right, d missing
+    assert m["cap_risk"] == 50.0 and m["cap_object"] == 50.0
+    assert m["cap_intention"] == 75.0 and m["cap_suggestion"] == 75.0 and m["cap_distinct"] == 2
+    assert m["n_missing"] == 1 and "bleu4" not in m and m["metrics"] == ["parts"]
+    assert "parts" in DEFAULT_METRICS

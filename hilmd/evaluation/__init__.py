@@ -1,5 +1,6 @@
-"""ROLISP evaluation: caption metrics (pycocoevalcap), risk-object IoU, LLM judge, semantic similarity,
-trajectory ADE/FDE, and pictures of predictions.
+"""ROLISP evaluation: caption metrics (pycocoevalcap), each caption sentence right or wrong
+(``hilmd.evaluation.parts``), risk-object IoU, LLM judge, semantic similarity, trajectory ADE/FDE,
+and pictures of predictions.
 
 ``compute_metrics`` scores a whole split at once and returns DESIGN §6's keys on the paper's scale.
 """
@@ -28,12 +29,14 @@ METRIC_GROUPS: dict[str, tuple[str, ...]] = {
     "llm_judge": ("llm_judge",),
     "semantic_sim": ("semantic_sim",),
     "trajectory": ("ade", "fde"),
+    "parts": ("cap_object", "cap_risk", "cap_intention", "cap_suggestion", "cap_distinct"),
 }
 ALIASES = {
     "bleu4": "bleu", "bleu_4": "bleu", "rouge": "rouge_l", "miou": "iou", "detection": "iou",
     "judge": "llm_judge", "ade": "trajectory", "fde": "trajectory", "semantic": "semantic_sim",
+    "caption_parts": "parts",
 }
-DEFAULT_METRICS = ("bleu", "meteor", "rouge_l", "cider", "iou")
+DEFAULT_METRICS = ("bleu", "meteor", "rouge_l", "cider", "iou", "parts")
 CAPTIONS = ("bleu", "meteor", "rouge_l", "cider")
 
 
@@ -134,6 +137,9 @@ def compute_metrics(annotations, predictions, metrics: Sequence[str] | None = No
     - ``llm_judge`` (0–5, the paper's scale, not ×100): see ``hilmd.evaluation.judge``; ``judge`` is a
       ``JudgeConfig`` (default from the environment).
     - ``semantic_sim``: mean cosine ×100 of sentence embeddings (``hilmd.evaluation.semantic``).
+    - ``parts``: exact-match accuracy (%) of the caption's risk sentence, its object (colour and
+      kind), intention and suggestion sentences against the first reference, and the number of
+      distinct generated captions (``hilmd.evaluation.parts``; a missing prediction is wrong).
     - ``trajectory``: ADE/FDE/L2 (metres) of waypoints parsed from the captions
       (``hilmd.evaluation.trajectory``), ``trajectory_steps`` waypoints every ``trajectory_dt`` s.
     - ``scorer``: a ``CaptionScorer`` to reuse (its METEOR process survives the call); default: one
@@ -190,6 +196,12 @@ def compute_metrics(annotations, predictions, metrics: Sequence[str] | None = No
         from .semantic import semantic_similarity
 
         out["semantic_sim"] = semantic_similarity(hyps, refs, model_dir=semantic_model)
+    if "parts" in groups:
+        from .parts import part_accuracy
+
+        acc = part_accuracy({i: h for i, (h, p) in enumerate(zip(hyps, preds)) if p is not None},
+                            {i: r[0] for i, r in enumerate(refs)})
+        out.update({f"cap_{k}": acc[k] for k in ("object", "risk", "intention", "suggestion", "distinct")})
     if "trajectory" in groups:
         from .trajectory import trajectory_metrics
 

@@ -113,5 +113,5 @@ class PromptSettings:
 
 @dataclass
 class EvaluationSettings:
-    metrics: list[str] | None = None            # null: bleu, meteor, rouge_l, cider, iou (hilmd.evaluation)
+    metrics: list[str] | None = None            # null: bleu, meteor, rouge_l, cider, iou, parts (hilmd.evaluation)
     size_bins: tuple[float, float] = (0.001024, 0.009216)  # normalized-area thresholds small | medium | large
