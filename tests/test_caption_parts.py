@@ -65,12 +65,12 @@ def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsy
     rolisp = tmp_path / "data" / "rolisp"
     rolisp.mkdir(parents=True)
     (rolisp / "test.json").write_text(json.dumps({"annotations": [
-        {"image_id": k, "caption": v} for k, v in REFS.items()]}))
+        {"id": k, "image_id": k, "caption": v} for k, v in REFS.items()]}))
     for seed, caption in ((0, REFS["c"]), (1, REFS["a"])):
         run = tmp_path / f"ours-seed{seed}-0123abcd{seed}"
         run.mkdir()
         (run / "config.yaml").write_text(f"data:\n  init_args:\n    drama_root: {tmp_path / 'data'}\n")
-        (run / "test_predictions.json").write_text(json.dumps([{"image_id": k, "caption": caption} for k in REFS]))
+        (run / "test_predictions.json").write_text(json.dumps([{"id": k, "image_id": k, "caption": caption} for k in REFS]))
     assert bench.main([str(p) for p in sorted(tmp_path.glob("ours-*"))] + ["--by-row"]) == 0
     out = capsys.readouterr().out.splitlines()
     row = next(line for line in out if line.startswith("ours "))
@@ -79,7 +79,7 @@ def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsy
     bad = tmp_path / "bad-seed0-00"
     bad.mkdir()
     (bad / "test_predictions.json").write_text(json.dumps([{"caption": "x"}]))
-    with pytest.raises(ValueError, match="prediction record 0 has no image_id"):
+    with pytest.raises(ValueError, match=r"bad-seed0-00/test_predictions.json: prediction without an 'id'"):
         bench.main([str(bad), "--references", str(rolisp / "test.json")])
 
 

@@ -20,7 +20,7 @@ def _sweep(tmp_path):
     data = tmp_path / "data"
     (data / "rolisp").mkdir(parents=True)
     (data / "rolisp" / "test.json").write_text(json.dumps(
-        {"annotations": [{"image_id": k, "caption": v} for k, v in REFS.items()]}))
+        {"annotations": [{"id": k, "image_id": k, "caption": v} for k, v in REFS.items()]}))
     sweep = tmp_path / "results" / "demo"
     sweep.mkdir(parents=True)
     (sweep / "table.md").write_text(TABLE)
@@ -31,7 +31,7 @@ def _sweep(tmp_path):
         (cell / "cell.json").write_text(json.dumps({"status": "done", "scale": "tiny", "label": label,
                                                     "wall_time_s": 100.0 + i, "git": {"commit": "f" * 40}}))
         (cell / "config.yaml").write_text(f"data:\n  init_args:\n    drama_root: {data}\n")
-        (cell / "test_predictions.json").write_text(json.dumps([{"image_id": k, "caption": caption} for k in REFS]))
+        (cell / "test_predictions.json").write_text(json.dumps([{"id": k, "image_id": k, "caption": caption} for k in REFS]))
     return tmp_path / "results"
 
 

@@ -197,10 +197,9 @@ def compute_metrics(annotations, predictions, metrics: Sequence[str] | None = No
 
         out["semantic_sim"] = semantic_similarity(hyps, refs, model_dir=semantic_model)
     if "parts" in groups:
-        from .parts import part_accuracy
+        from .parts import matched_accuracy
 
-        acc = part_accuracy({i: h for i, (h, p) in enumerate(zip(hyps, preds)) if p is not None},
-                            {i: r[0] for i, r in enumerate(refs)})
+        acc = matched_accuracy(anns, preds)
         out.update({f"cap_{k}": acc[k] for k in ("object", "risk", "intention", "suggestion", "distinct")})
     if "trajectory" in groups:
         from .trajectory import trajectory_metrics

@@ -88,23 +88,30 @@ def references_of(run: Path) -> Path:
     return (root if root.is_absolute() else project_root() / root) / "test.json"
 
 
-def load_captions(path: Path, what: str) -> dict[str, str]:
-    """image_id -> caption of a ROLISP file or a ``*_predictions.json`` list; a record without
-    either key is an error naming the file and the record."""
-    items = json.loads(Path(path).read_text())
-    items = items["annotations"] if isinstance(items, dict) else items
-    out = {}
-    for k, item in enumerate(items):
-        if "image_id" not in item or "caption" not in item:
-            raise ValueError(f"{path}: {what} record {k} has no image_id / caption")
-        out[item["image_id"]] = item["caption"]
-    return out
+def matched_accuracy(anns: Sequence[dict], preds: Sequence[dict | None]) -> dict[str, float]:
+    """``part_accuracy`` of a split as ``compute_metrics`` holds it: annotations normalised by
+    ``normalize_annotations`` (the first reference caption counts) and their predictions matched by
+    id by ``match_predictions`` (``None``: no prediction)."""
+    return part_accuracy({i: p.get("caption", "") for i, p in enumerate(preds) if p is not None},
+                         {i: a["captions"][0] for i, a in enumerate(anns)})
 
 
 def run_accuracy(run: Path, references: Path | None = None) -> dict[str, float]:
-    """``part_accuracy`` of one run directory's ``test_predictions.json`` against its test split."""
-    refs = load_captions(references or references_of(run), "reference")
-    return part_accuracy(load_captions(Path(run) / "test_predictions.json", "prediction"), refs)
+    """``part_accuracy`` of one run directory's ``test_predictions.json`` against its test split,
+    matched by id as ``compute_metrics`` matches them; a bad file is an error naming it."""
+    from hilmd.evaluation import match_predictions, normalize_annotations
+
+    ref_path = Path(references or references_of(run))
+    pred_path = Path(run) / "test_predictions.json"
+    try:
+        anns = normalize_annotations(json.loads(ref_path.read_text()))
+    except ValueError as e:
+        raise ValueError(f"{ref_path}: {e}") from e
+    try:
+        preds = match_predictions(anns, json.loads(pred_path.read_text()))
+    except ValueError as e:
+        raise ValueError(f"{pred_path}: {e}") from e
+    return matched_accuracy(anns, preds)
 
 
 def parts_table(rows: Mapping[str, Sequence[dict[str, float]]]) -> str:
