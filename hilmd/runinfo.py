@@ -48,6 +48,7 @@ def run_info(**extra) -> dict:
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu_count": __import__("os").cpu_count(),
+        "torch_threads": torch.get_num_threads(),   # results can differ in the last bits between thread counts
         "cuda": torch.version.cuda if torch.cuda.is_available() else None,
         "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
         "argv": sys.argv,

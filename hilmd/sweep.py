@@ -1,7 +1,7 @@
 """``python -m hilmd.sweep run|table sweeps/<name>.yaml``: run a table of the paper, render it.
 
     python -m hilmd.sweep run sweeps/ablation-adapters.yaml [--scale smoke|tiny|paper] [--seeds N]
-        [--out results/] [--only ROW ...] [--dry-run] [--timeout S] [--cli "python other_cli.py"]
+        [--out results/] [--only ROW ...] [--dry-run] [--timeout S] [--jobs N] [--cli "python other_cli.py"]
     python -m hilmd.sweep table sweeps/ablation-adapters.yaml [--scale S] [--out results/]
         [--from-wandb ENTITY/PROJECT/SWEEP_ID]
     python -m hilmd.sweep list
@@ -41,6 +41,11 @@ def _parser() -> argparse.ArgumentParser:
         "--cli", default=None, help="command prefix instead of `python -m hilmd.cli` (also $HILMD_SWEEP_CLI)"
     )
     r.add_argument("--no-artifacts", action="store_true", help="do not call the stage-0 hook")
+    r.add_argument(
+        "--jobs", type=int, default=1,
+        help="cells run at a time: on CPU each gets cores/jobs torch threads, on a GPU node one GPU "
+        "each, round-robin (default 1)",
+    )
 
     t = sub.add_parser("table", help="render the table without running")
     common(t)
@@ -73,6 +78,7 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
             cli=shlex.split(args.cli) if args.cli else None,
             artifacts=not args.no_artifacts,
             timeout=args.timeout,
+            jobs=args.jobs,
         )
         if args.dry_run:
             return 0

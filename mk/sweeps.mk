@@ -3,6 +3,7 @@
 #   make table-ablation-adapters                 the tiny-scale run of tab:numberofim, then its table
 #   make table-sota SCALE=smoke SEEDS=3          mean ± std over 3 seeds
 #   make table-sota SWEEP_ARGS="--only Ours"     any other option of `python -m hilmd.sweep run`
+#   make table-trends SEEDS=3 JOBS=2             2 cells at a time (CPU: cores/2 threads each; GPUs: one each)
 #   make tune TRIALS=20                          Optuna, SQLite under results/optuna/
 #   make tune-workers WORKERS=2                  N local workers sharing one study (journal file)
 PY ?= .venv/bin/python
@@ -10,6 +11,7 @@ SCALE ?= tiny
 SEEDS ?= 1
 SWEEP_OUT ?= results
 SWEEP_ARGS ?=
+JOBS ?= 1
 TRIALS ?= 20
 STUDY ?= hilmd-tune
 STORAGE ?=
@@ -18,7 +20,7 @@ TUNE_ARGS ?=
 
 define hilmd_sweep
 	@case "$(SCALE)" in smoke|tiny|paper) ;; *) echo "SCALE must be smoke, tiny or paper (got $(SCALE))"; exit 2;; esac
-	$(PY) -m hilmd.sweep run sweeps/$(1).yaml --scale $(SCALE) --seeds $(SEEDS) --out $(SWEEP_OUT) $(SWEEP_ARGS)
+	$(PY) -m hilmd.sweep run sweeps/$(1).yaml --scale $(SCALE) --seeds $(SEEDS) --jobs $(JOBS) --out $(SWEEP_OUT) $(SWEEP_ARGS)
 endef
 
 .PHONY: table-sota
@@ -96,7 +98,7 @@ HILMD_TABLES := sota ablation-modules ablation-generator versatility ablation-fr
 .PHONY: tables
 tables: install ## every table and the figure of Section 4 in turn (make -k tables goes on past a failed sweep)
 	@status=0; for t in $(HILMD_TABLES) resolution; do \
-	  $(PY) -m hilmd.sweep run sweeps/$$t.yaml --scale $(SCALE) --seeds $(SEEDS) --out $(SWEEP_OUT) $(SWEEP_ARGS) || status=1; \
+	  $(PY) -m hilmd.sweep run sweeps/$$t.yaml --scale $(SCALE) --seeds $(SEEDS) --jobs $(JOBS) --out $(SWEEP_OUT) $(SWEEP_ARGS) || status=1; \
 	done; exit $$status
 
 .PHONY: tune

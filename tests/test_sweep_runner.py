@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from hilmd.sweeps.runner import collect_local, run_sweep
+from hilmd.sweeps.runner import collect_local, job_slots, run_sweep
 from hilmd.sweeps.spec import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +31,14 @@ FAKE_CLI = textwrap.dedent(
     run_dir = Path(opts["run_dir"])
     with open(os.environ["FAKE_CLI_LOG"], "a") as f:
         f.write(run_dir.name + "\n")
+    timeline = os.environ.get("FAKE_TIMELINE")
+    if timeline:   # start / end times, pid and thread setting of each call, for the --jobs tests
+        with open(timeline, "a") as f:
+            f.write(json.dumps({"cell": run_dir.name, "event": "start", "t": time.time(), "pid": os.getpid(),
+                                "omp": os.environ.get("OMP_NUM_THREADS")}) + "\n")
+        time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
+        with open(timeline, "a") as f:
+            f.write(json.dumps({"cell": run_dir.name, "event": "end", "t": time.time()}) + "\n")
     joined = " ".join(args)
     kill = os.environ.get("FAKE_KILL_PARENT_ON")
     if kill and kill in joined:
@@ -233,3 +241,85 @@ def test_a_changed_scale_overlay_makes_new_cells(tmp_path):
         f.write("\n# a change\n")
     after = [c.key for c in load_sweep(root / "sweeps/ablation-adapters.yaml", root).cells("tiny", [0])]
     assert len(before) == len(after) == 4 and set(before).isdisjoint(after)
+
+
+# ----------------------------------------------------------------------------------------------
+# --jobs: several cells at a time
+# ----------------------------------------------------------------------------------------------
+def test_job_slots_share_the_cores_or_deal_out_the_gpus():
+    assert job_slots(1, cpus=8, gpus=[], base={}) == [{}]          # one job: the machine as it is
+    assert job_slots(2, cpus=8, gpus=[], base={}) == [{"OMP_NUM_THREADS": "4", "MKL_NUM_THREADS": "4"}] * 2
+    assert job_slots(3, cpus=2, gpus=[], base={})[2] == {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    assert job_slots(2, cpus=8, gpus=[], base={"OMP_NUM_THREADS": "3"}) == [{}, {}]   # the user's setting wins
+    slots = job_slots(3, cpus=24, gpus=["0", "1"], base={})
+    assert [s["CUDA_VISIBLE_DEVICES"] for s in slots] == ["0", "1", "0"]
+    assert all(s["OMP_NUM_THREADS"] == "8" for s in slots)
+    with pytest.raises(ValueError, match="jobs must be >= 1"):
+        job_slots(0)
+
+
+def _timeline(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line]
+
+
+def _max_in_flight(events: list[dict]) -> int:
+    n = best = 0
+    for e in sorted(events, key=lambda e: (e["t"], e["event"] == "start")):   # an end before a start at a tie
+        n += 1 if e["event"] == "start" else -1
+        best = max(best, n)
+    return best
+
+
+def test_jobs_run_cells_two_at_a_time_with_the_same_results(fake, tmp_path):
+    serial_out = tmp_path / "serial"
+    serial = subprocess.run(_sweep_command(serial_out, "--cli", " ".join(fake["cli"])), cwd=ROOT, env=fake["env"],
+                            capture_output=True, text=True, timeout=60)
+    assert serial.returncode == 0, serial.stderr
+    timeline = tmp_path / "timeline.jsonl"
+    env = {k: v for k, v in fake["env"].items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env.update(FAKE_TIMELINE=str(timeline), FAKE_SLEEP="1.0")
+    res = subprocess.run(_sweep_command(fake["out"], "--cli", " ".join(fake["cli"]), "--jobs", "2"), cwd=ROOT,
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    events = _timeline(timeline)
+    assert len([e for e in events if e["event"] == "start"]) == 4
+    assert _max_in_flight(events) == 2          # two at a time, never more
+    threads = str(max(1, (os.cpu_count() or 1) // 2))
+    assert {e["omp"] for e in events if e["event"] == "start"} == {threads}
+    recs = _records(fake["out"])
+    assert all(r["status"] == "done" and r["threads"] == threads for r in recs.values())
+    assert "2 at a time" in res.stdout
+    # the same cells, the same table as one at a time
+    assert (fake["out"] / "ablation-adapters" / "table.csv").read_text() == \
+        (serial_out / "ablation-adapters" / "table.csv").read_text()
+    order = [c["label"] for c in json.loads((fake["out"] / "ablation-adapters" / "sweep.json").read_text())["cells"]]
+    assert order == ["1", "2", "3", "4"]
+
+
+def test_sigterm_ends_every_running_cell_and_leaves_them_running(fake, tmp_path):
+    import signal
+    import time
+
+    timeline = tmp_path / "timeline.jsonl"
+    env = {**fake["env"], "FAKE_TIMELINE": str(timeline), "FAKE_SLEEP": "30"}
+    proc = subprocess.Popen(_sweep_command(fake["out"], "--cli", " ".join(fake["cli"]), "--jobs", "2"), cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        if timeline.exists() and len(_timeline(timeline)) >= 2:
+            break
+        time.sleep(0.1)
+    else:
+        proc.kill()
+        pytest.fail("the two cells did not start")
+    proc.send_signal(signal.SIGTERM)
+    rc = proc.wait(timeout=20)
+    assert rc == 128 + signal.SIGTERM
+    pids = [e["pid"] for e in _timeline(timeline) if e["event"] == "start"]
+    assert len(pids) == 2
+    for pid in pids:   # both children are gone (killed, and reaped by the runner)
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    recs = _records(fake["out"])
+    assert sorted(r["status"] for r in recs.values()) == ["running", "running"]   # a rerun reruns them
+    assert not [e for e in _timeline(timeline) if e["event"] == "end"]

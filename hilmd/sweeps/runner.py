@@ -16,6 +16,10 @@ of every config file it composes (base configs, config-file cell values, the sca
 changed ``configs/scale/tiny.yaml`` makes new cells, never reuses stale ones), flags, scale and seed. A cell is finished when its ``cell.json`` says
 ``done``; a rerun skips finished cells and reruns the others (a killed sweep leaves ``running``).
 ``cell.json`` is written atomically (temporary file + rename).
+
+``--jobs N`` runs N cells at a time (``job_slots``: on CPU each gets cores/N torch threads, on a
+GPU node one GPU each); SIGTERM or Ctrl-C on the runner ends every running cell and leaves it
+``running``.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ import os
 import shlex
 import signal
 import sys
+import threading
 import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,9 +122,83 @@ class CellResult:
 
 
 class _Child:
-    """The running cell's process, so that SIGTERM on the runner ends it too."""
+    """The running cells' processes, so that SIGTERM on the runner ends them too; once ``stopping``
+    is set, a cell whose process ends is left ``running`` (a rerun reruns it) instead of failed."""
 
-    proc = None
+    procs: set = set()
+    lock = threading.Lock()
+    stopping = False
+
+    @classmethod
+    def add(cls, proc) -> None:
+        with cls.lock:
+            cls.procs.add(proc)
+
+    @classmethod
+    def discard(cls, proc) -> None:
+        with cls.lock:
+            cls.procs.discard(proc)
+
+    @classmethod
+    def kill_all(cls) -> None:
+        with cls.lock:
+            cls.stopping = True
+            for proc in cls.procs:
+                proc.kill()
+
+
+class _Stopped(Exception):
+    """The runner is stopping: the cell's record stays ``running``."""
+
+
+# ----------------------------------------------------------------------------------------------
+# concurrent cells: one job slot per cell in flight
+# ----------------------------------------------------------------------------------------------
+def _visible_gpus() -> list[str]:
+    env = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if env is not None:
+        return [d.strip() for d in env.split(",") if d.strip()]
+    try:
+        import torch
+    except ImportError:
+        return []
+    return [str(i) for i in range(torch.cuda.device_count())] if torch.cuda.is_available() else []
+
+
+def job_slots(jobs: int, cpus: int | None = None, gpus: list[str] | None = None,
+              base: dict[str, str] | None = None) -> list[dict[str, str]]:
+    """The environment additions of each of ``jobs`` concurrent cells.
+
+    One job: none (the cell has the machine, as without ``--jobs``). Several, on a machine with
+    GPUs: the visible GPUs dealt out round-robin (``CUDA_VISIBLE_DEVICES``; a job per GPU is the
+    usual choice), each job also getting its share of the cores. Several on CPU: each job gets
+    ``cpus // jobs`` (at least 1) torch threads through ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS``,
+    unless ``OMP_NUM_THREADS`` is set already (then it is kept).
+
+    The thread count changes the order of floating-point sums, and a few hundred training steps
+    amplify that into different metrics (measured at the tiny scale, seed 0: mIoU 11.1 with 2
+    threads, 10.6 with 1): a sweep reruns to the same numbers with the same ``--jobs`` on the same
+    machine, and ``cell.json`` records each cell's ``threads``. On a 2-core machine two cells at a
+    time finish about 10 % sooner than one at a time; on GPU nodes (a cell per GPU) it is the
+    way to use them all.
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    if jobs == 1:
+        return [{}]
+    base = os.environ if base is None else base
+    cpus = cpus or os.cpu_count() or 1
+    gpus = _visible_gpus() if gpus is None else gpus
+    threads = str(max(1, cpus // jobs))
+    slots = []
+    for j in range(jobs):
+        env = {}
+        if "OMP_NUM_THREADS" not in base:
+            env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = threads
+        if gpus:
+            env["CUDA_VISIBLE_DEVICES"] = gpus[j % len(gpus)]
+        slots.append(env)
+    return slots
 
 
 def _peak_tree_rss(pid: int) -> int:
@@ -148,8 +228,12 @@ def run_cell(
     env: dict[str, str],
     env_record: dict,
     timeout: float | None = None,
+    slot: dict[str, str] | None = None,
 ) -> CellResult:
     import subprocess
+
+    if slot:
+        env = {**env, **slot}
 
     cell_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("test_metrics.json", "val_metrics.json"):
@@ -176,6 +260,9 @@ def run_cell(
         "command": command,
         "command_line": shlex.join(command),
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        # what the cell ran on: torch threads (OMP_NUM_THREADS; null = torch's default) and GPUs
+        "threads": env.get("OMP_NUM_THREADS"),
+        "cuda_visible_devices": env.get("CUDA_VISIBLE_DEVICES"),
         **env_record,
     }
     write_json_atomic(cell_dir / "cell.json", record)
@@ -186,7 +273,9 @@ def run_cell(
     timed_out = False
     with open(cell_dir / "stdout.log", "wb") as out, open(cell_dir / "stderr.log", "wb") as err:
         proc = subprocess.Popen(command, cwd=sweep.root, env=env, stdout=out, stderr=err)
-        _Child.proc = proc
+        _Child.add(proc)
+        if _Child.stopping:   # the runner was stopped while this cell was starting
+            proc.kill()
         status = None
         try:
             while status is None:
@@ -204,8 +293,10 @@ def run_cell(
                     break
                 time.sleep(0.2)
         finally:
-            _Child.proc = None
+            _Child.discard(proc)
         proc.returncode = os.waitstatus_to_exitcode(status)
+    if _Child.stopping:
+        raise _Stopped(cell.dirname)
     wall = time.monotonic() - start
     rc = proc.returncode
 
@@ -254,6 +345,15 @@ class SweepRun:
         return [r for r in self.results if r.status == FAILED]
 
 
+def _describe_slot(slot: dict[str, str]) -> str:
+    parts = []
+    if "OMP_NUM_THREADS" in slot:
+        parts.append(f"{slot['OMP_NUM_THREADS']} thread(s)")
+    if "CUDA_VISIBLE_DEVICES" in slot:
+        parts.append(f"GPU {slot['CUDA_VISIBLE_DEVICES']}")
+    return ", ".join(parts) or "default threads"
+
+
 def _fmt_duration(s: float) -> str:
     s = int(round(s))
     h, rem = divmod(s, 3600)
@@ -281,6 +381,7 @@ def run_sweep(
     artifacts: bool = True,
     timeout: float | None = None,
     log=print,
+    jobs: int = 1,
 ) -> SweepRun:
     cells = sweep.cells(scale, seeds, only)
     sweep_out = Path(out).resolve() / sweep.name
@@ -302,44 +403,83 @@ def run_sweep(
     env = child_env()
     env_record = environment_record(sweep.root)
 
+    slots = job_slots(jobs)
     previous = signal.getsignal(signal.SIGTERM)
 
-    def _on_term(signum, frame):  # end the running cell with the runner; it stays `running`
-        if _Child.proc is not None:
-            _Child.proc.kill()
+    def _on_term(signum, frame):  # end the running cells with the runner; they stay `running`
+        _Child.kill_all()
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _on_term)
+    _Child.stopping = False
+    todo = [c for c in cells if not is_done(sweep_out / c.dirname)]
+    log(f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done"
+        + (f"; {jobs} at a time ({_describe_slot(slots[0])} each)" if jobs > 1 else ""))
+    results: dict[int, CellResult] = {}
     durations: list[float] = []
+    free = list(range(len(slots)))
+    heads = {i: f"[{i}/{len(cells)}] {sweep.name} | {cell.label} | seed {cell.seed}" for i, cell in enumerate(cells, 1)}
+
+    started: dict[int, float] = {}
+
+    def eta_s() -> float:
+        """What is left: the running cells' remaining time (mean cell time minus their elapsed
+        time), then the cells not started, ``jobs`` at a time."""
+        mean = sum(durations) / len(durations)
+        now = time.monotonic()
+        remaining = sorted(max(0.0, mean - (now - t)) for t in started.values())
+        waiting = len(todo) - len(durations) - len(started)
+        lanes = remaining + [0.0] * (jobs - len(remaining))
+        for _ in range(waiting):   # each waiting cell goes to the lane that frees first
+            lanes.sort()
+            lanes[0] += mean
+        return max(lanes) if lanes else 0.0
+
+    def finished(i: int, res: CellResult) -> None:
+        results[i] = res
+        started.pop(i, None)
+        durations.append(res.wall_time_s)
+        left = len(todo) - len(durations)
+        eta = eta_s()
+        what = "done" if res.status == DONE else "FAILED"
+        log(f"{heads[i]} | {what} in {_fmt_duration(res.wall_time_s)} | {left} left, ETA {_fmt_duration(eta)}")
+        if res.error:
+            last = res.error.strip().splitlines()[-1] if res.error.strip() else ""
+            log(f"    error: {last}")
+
+    pool = ThreadPoolExecutor(max_workers=len(slots), thread_name_prefix="cell")
+    running: dict = {}
+
+    def collect() -> None:
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in done:
+            j, k = running.pop(fut)
+            free.append(k)
+            finished(j, fut.result())
+
     try:
-        todo = [c for c in cells if not is_done(sweep_out / c.dirname)]
-        log(
-            f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done"
-        )
-        n_run = 0
         for i, cell in enumerate(cells, 1):
             cell_dir = sweep_out / cell.dirname
-            head = f"[{i}/{len(cells)}] {sweep.name} | {cell.label} | seed {cell.seed}"
             if is_done(cell_dir):
-                run.results.append(CellResult(cell, cell_dir, DONE, skipped=True))
-                log(f"{head} | done before, skipped")
+                results[i] = CellResult(cell, cell_dir, DONE, skipped=True)
+                log(f"{heads[i]} | done before, skipped")
                 continue
-            log(f"{head} | running in {cell_dir}")
-            res = run_cell(cell, cell_dir, sweep, cli, env, env_record, timeout)
-            run.results.append(res)
-            n_run += 1
-            durations.append(res.wall_time_s)
-            left = len(todo) - n_run
-            eta = (sum(durations) / len(durations)) * left
-            what = "done" if res.status == DONE else "FAILED"
-            log(
-                f"{head} | {what} in {_fmt_duration(res.wall_time_s)} | {left} left, ETA {_fmt_duration(eta)}"
-            )
-            if res.error:
-                last = res.error.strip().splitlines()[-1] if res.error.strip() else ""
-                log(f"    error: {last}")
+            if not free:   # wait for a slot
+                collect()
+            k = free.pop(0)
+            where = f" ({_describe_slot(slots[k])})" if jobs > 1 else ""
+            log(f"{heads[i]} | running in {cell_dir}{where}")
+            started[i] = time.monotonic()
+            running[pool.submit(run_cell, cell, cell_dir, sweep, cli, env, env_record, timeout, slots[k])] = (i, k)
+        while running:
+            collect()
+    except BaseException:
+        _Child.kill_all()   # SIGTERM, Ctrl-C or an error: no cell outlives the runner
+        raise
     finally:
+        pool.shutdown(wait=True)
         signal.signal(signal.SIGTERM, previous)
+    run.results = [results[i] for i in sorted(results)]
     write_json_atomic(
         sweep_out / "sweep.json",
         {
