@@ -26,7 +26,8 @@ the same code path as real checkpoints. The folder name carries the recipe versi
 (``artifacts/tiny-v3``); a ``stage0.json`` in it records the recipe, seeds, times and losses, and a
 finished folder is reused (cached) unless ``--force``.
 
-``python -m hilmd.artifacts [--out artifacts] [--force]`` (``make artifacts``).
+``python -m hilmd.artifacts [--out artifacts] [--force] [--set KEY=VALUE ...]`` (``make artifacts``;
+``--set`` builds a variant of the recipe into its own folder).
 """
 
 from __future__ import annotations
@@ -63,6 +64,16 @@ class Stage0Recipe:
         hidden_size=256, intermediate_size=688, num_hidden_layers=4, num_attention_heads=4,
         num_key_value_heads=4, max_position_embeddings=512, rms_norm_eps=1e-5, tie_word_embeddings=True))
     llm_steps: int = 500             # every other step reads the projected visual tokens (``projection/``)
+    # Which tokens the LM's loss covers on its text steps (``all``: every token, as tiny-v3 trains;
+    # ``answer``: the answer and its eos only, as MiniGPT-4's instruction tuning), and how often
+    # each answer form is drawn (weights of caption, caption + box, trajectory; equal weights draw
+    # uniformly, as tiny-v3 does). ``benchmarks/stage0_reading.py`` measures what they change:
+    # with ``answer``, (4, 4, 1) and 600 steps the LM names the risk right from the scene's text
+    # description for 65 % of held-out clips instead of 18 % (prior 16 %), from the visual tokens
+    # 13 % instead of 11 %, and the fine-tuned captions do not change (docs/results_notes.md).
+    # ``python -m hilmd.artifacts --set llm_loss='"answer"' --set llm_mix='[4, 4, 1]' --set llm_steps=600``.
+    llm_loss: str = "all"            # all | answer
+    llm_mix: tuple = (1, 1, 1)
     llm_batch: int = 16
     visual_tokens: int = 16          # pooled CLIP tokens per frame (the tiny scale's vision.pool_tokens)
     llm_lr: float = 2e-3
@@ -181,23 +192,37 @@ def corpus(world: dict) -> list[tuple[str, str, str]]:
     return out
 
 
-def encode(tokenizer, slot: str, prompt: str, answer: str) -> list[int]:
+def encode(tokenizer, slot: str, prompt: str, answer: str, with_start: bool = False):
     """Token ids of one conversation, split where the TextProcessor splits it: the template's text
     before the visual placeholders, the slot, the text after them, then the answer and eos --
-    so that the frozen LM later sees the token boundaries it was trained on."""
+    so that the frozen LM later sees the token boundaries it was trained on. ``with_start``: also
+    the index of the answer's first token."""
     from hilmd.text import DEFAULT_TEMPLATE
 
     before, after = DEFAULT_TEMPLATE.split("{image}")
     ids = list(tokenizer(before)["input_ids"])
     ids += tokenizer(" " + slot + " ", add_special_tokens=False)["input_ids"]
     ids += tokenizer(after.format(prompt=prompt), add_special_tokens=False)["input_ids"]
+    start = len(ids)
     ids += tokenizer(answer, add_special_tokens=False)["input_ids"] + [tokenizer.eos_token_id]
-    return ids
+    return (ids, start) if with_start else ids
 
 
 # ------------------------------------------------------------------------------------------
 # (a) tokenizer, (b) LLM, (c) CLIP, (d) backbones
 # ------------------------------------------------------------------------------------------
+def text_labels(ids: list[int], answer_start: int, loss: str = "answer") -> list[int]:
+    """The LM's targets of one text conversation: every token (``all``), or the answer's tokens and
+    its eos only (``answer``; the template, the slot and the prompt are IGNORE_INDEX)."""
+    from hilmd.text import IGNORE_INDEX
+
+    if loss == "all":
+        return list(ids)
+    if loss != "answer":
+        raise ValueError(f"llm_loss must be answer | all, got {loss!r}")
+    return [IGNORE_INDEX] * answer_start + list(ids[answer_start:])
+
+
 def train_tokenizer(texts: list[str], extra_texts: list[str], vocab_size: int, out: Path):
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, trainers
     from transformers import PreTrainedTokenizerFast
@@ -264,7 +289,11 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
     cfg = LlamaConfig(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                       eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, **recipe.llm)
     model = LlamaForCausalLM(cfg)
-    enc = [encode(tokenizer, *c) for c in conversations]
+    text_labels([], 0, recipe.llm_loss)   # a bad setting fails before training
+    enc, starts = zip(*(encode(tokenizer, *c, with_start=True) for c in conversations), strict=True)
+    forms = len(recipe.llm_mix)      # conversation j has answer form j % forms (see ``corpus``)
+    weights = None if len(set(recipe.llm_mix)) == 1 else torch.tensor(
+        [float(recipe.llm_mix[j % forms]) for j in range(len(conversations))])
     params = list(model.parameters())
     proj = tp = None
     if visual is not None:
@@ -279,7 +308,8 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
     model.train()
     losses = {"text": [], "visual": []}
     for step in range(recipe.llm_steps):
-        idx = torch.randint(len(enc), (recipe.llm_batch,), generator=g).tolist()
+        idx = (torch.randint(len(enc), (recipe.llm_batch,), generator=g) if weights is None else
+               torch.multinomial(weights, recipe.llm_batch, replacement=True, generator=g)).tolist()
         kind = "visual" if proj is not None and step % 2 == 1 else "text"
         rows = [enc[i] for i in idx] if kind == "text" else [vis_enc[i].input_ids for i in idx]
         t = max(len(r) for r in rows)
@@ -288,7 +318,8 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
         mask = torch.zeros_like(ids)
         for r, (i, row) in enumerate(zip(idx, rows)):
             ids[r, : len(row)] = torch.tensor(row)
-            labels[r, : len(row)] = torch.tensor(row if kind == "text" else vis_enc[i].labels)
+            lab = vis_enc[i].labels if kind == "visual" else text_labels(row, starts[i], recipe.llm_loss)
+            labels[r, : len(row)] = torch.tensor(lab)
             mask[r, : len(row)] = 1
         if kind == "text":
             loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
@@ -492,13 +523,44 @@ def ensure_artifacts(scale: str = "tiny", root: str | os.PathLike | None = None,
     return out
 
 
+def custom_recipe(settings: list[str]) -> tuple[Stage0Recipe, str]:
+    """A recipe with ``KEY=VALUE`` changes (VALUE as JSON; a bare word is a string) and its folder
+    name: the version plus a hash of the changes, so that it never shadows the standard recipe."""
+    import hashlib
+
+    changes = {}
+    for item in settings:
+        key, sep, value = item.partition("=")
+        if not sep or key not in Stage0Recipe.__dataclass_fields__ or key == "version":
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE with KEY a recipe field "
+                             f"({', '.join(f for f in Stage0Recipe.__dataclass_fields__ if f != 'version')})")
+        try:
+            changes[key] = json.loads(value)
+        except ValueError:
+            changes[key] = value
+        if isinstance(changes[key], list):
+            changes[key] = tuple(changes[key]) if key == "llm_mix" else changes[key]
+    digest = hashlib.sha1(json.dumps(changes, sort_keys=True, default=list).encode()).hexdigest()[:8]
+    return Stage0Recipe(**changes), f"{RECIPE_VERSION}-{digest}"
+
+
 def main(argv: list[str] | None = None) -> int:
     setup_environment()
     ap = argparse.ArgumentParser(prog="python -m hilmd.artifacts", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=None, help="artifacts root (default: <project>/artifacts)")
     ap.add_argument("--force", action="store_true", help="rebuild even when cached")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a variant of the recipe (VALUE as JSON), built into <out>/<version>-<hash>; "
+                         "point the tiny scale's llm / projection / vision paths at it to use it")
     args = ap.parse_args(argv)
-    out = ensure_artifacts("tiny", args.out, args.force)
+    if args.set:
+        recipe, name = custom_recipe(args.set)
+        out = (Path(args.out) if args.out else project_root() / "artifacts") / name
+        if args.force or not (out / "stage0.json").is_file():
+            build(out, recipe)
+        print(f"variant {name}: {out}")
+    else:
+        out = ensure_artifacts("tiny", args.out, args.force)
     print(json.dumps(json.loads((out / "stage0.json").read_text())["times_s"], indent=2))
     return 0
 

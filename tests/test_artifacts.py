@@ -163,3 +163,74 @@ def test_lm_conversations_have_the_text_processors_token_boundaries(mini_artifac
     before, after = enc.input_ids[:first], enc.input_ids[first + 3:]
     slot = tok(" red car on the left near cutting in ", add_special_tokens=False)["input_ids"]
     assert lm == before + slot + after
+
+
+def test_answer_only_loss_targets_the_answer_and_its_eos(mini_artifacts):
+    from transformers import AutoTokenizer
+
+    from hilmd.artifacts import encode, text_labels
+    from hilmd.text import DEFAULT_PROMPT, IGNORE_INDEX
+
+    tok = AutoTokenizer.from_pretrained(mini_artifacts[0] / "tokenizer")
+    answer = "there is red car cutting into the ego lane. The ego car may move straight ahead. Please need to halt."
+    ids, start = encode(tok, "red car on the left near cutting in", DEFAULT_PROMPT, answer, with_start=True)
+    assert ids == encode(tok, "red car on the left near cutting in", DEFAULT_PROMPT, answer)
+    assert tok.decode(ids[start:-1]) == answer and ids[-1] == tok.eos_token_id
+    labels = text_labels(ids, start, "answer")
+    assert labels[:start] == [IGNORE_INDEX] * start and labels[start:] == ids[start:]
+    assert text_labels(ids, start, "all") == ids
+    with pytest.raises(ValueError, match="llm_loss"):
+        text_labels(ids, start, "prompt")
+
+
+def test_stage0_reading_benchmark_scores_text_visual_and_empty_slots(mini_artifacts, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "stage0_reading.py"
+    spec = importlib.util.spec_from_file_location("stage0_reading", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "reading.json"
+    assert mod.main(["--artifacts", str(mini_artifacts[0]), "--clips", "3", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert set(res) >= {"text", "visual", "empty"} and res["clips"] == 3
+    for slot in ("text", "visual", "empty"):
+        assert 0.0 <= res[slot]["risk"] <= 100.0 and res[slot]["missing"] == 0
+    # the same slot for every clip: one caption for all of them
+    assert res["empty"]["distinct"] == 1 and res["empty"]["mode_share"] == 100.0
+
+
+def test_recipe_variants_get_their_own_folder_and_bad_keys_fail():
+    from hilmd.artifacts import RECIPE_VERSION, custom_recipe
+
+    recipe, name = custom_recipe(['llm_loss="answer"', "llm_mix=[4, 4, 1]", "llm_steps=600"])
+    assert (recipe.llm_loss, recipe.llm_mix, recipe.llm_steps) == ("answer", (4, 4, 1), 600)
+    assert name.startswith(RECIPE_VERSION + "-") and name != RECIPE_VERSION
+    assert custom_recipe(["llm_loss=answer", "llm_mix=[4,4,1]", "llm_steps=600"])[1] == name   # same changes, same folder
+    assert custom_recipe(["llm_steps=601"])[1] != name
+    for bad in ("llm_stepz=3", "version=x", "llm_steps"):
+        with pytest.raises(ValueError, match="recipe field"):
+            custom_recipe([bad])
+
+
+def test_weighted_answer_forms_change_the_lm_and_uniform_weights_do_not(tmp_path):
+    """llm_mix (1, 1, 1) is the uniform draw of tiny-v3 (same weights as leaving it out); (4, 4, 1)
+    draws other conversations, so the LM differs."""
+    from safetensors.torch import load_file
+
+    from hilmd.artifacts import corpus, render_world, train_llm, train_tokenizer
+
+    recipe = Stage0Recipe(**{**MINI, "llm_steps": 4})
+    world = render_world(recipe, progress=False)
+    conv = corpus(world)
+    tok = train_tokenizer([" ".join(c) for c in conv], [], recipe.vocab_size, tmp_path / "tok")
+    outs = {}
+    for name, mix, loss in (("a", (1, 1, 1), "all"), ("b", (2, 2, 2), "all"), ("c", (4, 4, 1), "all"),
+                            ("d", (1, 1, 1), "answer")):
+        r = Stage0Recipe(**{**MINI, "llm_steps": 4, "llm_mix": mix, "llm_loss": loss})
+        train_llm(conv, tok, r, tmp_path / name, lambda m: None)
+        outs[name] = load_file(tmp_path / name / "model.safetensors")
+    same = lambda x, y: all(torch.equal(outs[x][k], outs[y][k]) for k in outs[x])  # noqa: E731
+    assert same("a", "b")
+    assert not same("a", "c") and not same("a", "d")
