@@ -1,6 +1,6 @@
 """Does the stage-0 LM read its image slot? Caption accuracy, part by part, on held-out stage-0 clips.
 
-    python benchmarks/stage0_reading.py [--artifacts artifacts/tiny-v3] [--clips 150] [--seed 4242]
+    python benchmarks/stage0_reading.py [--artifacts artifacts/tiny-v3] [--clips 150] [--seed 4242] [--render 512x320]
 
 Renders a stage-0 world the LM never saw (another seed), and lets the frozen stage-0 LM write the
 ROLISP caption of each clip greedily, with three things in its image slot:
@@ -70,6 +70,9 @@ def main(argv=None) -> int:
     ap.add_argument("--artifacts", type=Path, default=None, help="a stage-0 folder (default: the current recipe's)")
     ap.add_argument("--clips", type=int, default=150)
     ap.add_argument("--seed", type=int, default=4242, help="the held-out world's seed (stage 0 trains on 7770)")
+    ap.add_argument("--render", default=None, metavar="WxH",
+                    help="render the held-out clips at this size (default: the recipe's; the benchmark's "
+                         "keyframes are 512x320, its video half that)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     from hilmd.artifacts import artifacts_dir
@@ -78,7 +81,11 @@ def main(argv=None) -> int:
     recipe = Stage0Recipe(**{k: v for k, v in json.loads((art / "stage0.json").read_text())["recipe"].items()
                              if k in Stage0Recipe.__dataclass_fields__})
     tok, lm, proj = load(art)
-    world = render_world(replace(recipe, seed=args.seed, clips=args.clips), progress=False)
+    size = {}
+    if args.render:
+        w, h = (int(v) for v in args.render.lower().split("x"))
+        size = {"width": w, "height": h}
+    world = render_world(replace(recipe, seed=args.seed, clips=args.clips, **size), progress=False)
     convs = corpus(world)[0::3]          # the plain-caption conversation of each clip
     visual = keyframe_features(world, art / "clip_vision", recipe)
     tp = TextProcessor(copy.deepcopy(tok), num_visual_tokens=visual.shape[1])

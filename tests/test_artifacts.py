@@ -192,7 +192,7 @@ def test_stage0_reading_benchmark_scores_text_visual_and_empty_slots(mini_artifa
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     out = tmp_path / "reading.json"
-    assert mod.main(["--artifacts", str(mini_artifacts[0]), "--clips", "3", "--json", str(out)]) == 0
+    assert mod.main(["--artifacts", str(mini_artifacts[0]), "--clips", "3", "--render", "128x80", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert set(res) >= {"text", "visual", "empty"} and res["clips"] == 3
     for slot in ("text", "visual", "empty"):
