@@ -1,10 +1,16 @@
-"""Golden curve: the smoke configuration's training loss, step by step, on a fixed seed.
+"""Golden curves: the training loss, step by step, on a fixed seed, of the smoke configuration and of
+the tiny one.
 
-Any change to the model, the data pipeline, the tokenizer, the initialisation or the optimizer that
-moves these numbers shows up here. The band is +-0.1 % (relative): float reductions may differ across
-CPUs in the last bits; a real regression moves the loss by far more. The tiny scale needs stage 0's
-artifacts (minutes), so CI checks the smoke scale, which runs the same code path with random tiny
-weights. If a change is intended, rerun and update GOLDEN, saying why in the commit message.
+Any change to the model, the data pipeline, the tokenizer, the initialisation, the optimizer or
+stage 0 that moves these numbers shows up here. The band is +-0.1 % (relative): float reductions may
+differ across CPUs in the last bits; a real regression moves the loss by far more.
+
+The smoke curve runs the paper's model settings with random tiny weights. The tiny curve runs
+``configs/scale/tiny.yaml`` as it is (its sizes, detector choices, learning rates, the synthetic
+benchmark at 512 x 320) on 24 generated clips, with its pretrained parts from a miniature stage 0
+(``tests/stage0_helpers.py``, 4 ViT blocks so that the tiny scale's 3 P-Adapters fit; seconds to
+build) loaded through ``from_pretrained`` as the real ones are: the full stage 0 takes 5 minutes.
+If a change is intended, rerun and update the curve, saying why in the commit message.
 """
 
 from __future__ import annotations
@@ -13,12 +19,27 @@ import csv
 from pathlib import Path
 
 import pytest
+from stage0_helpers import MINI
 
 ROOT = Path(__file__).resolve().parents[1]
 # seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/smoke.yaml, 8 steps
 GOLDEN = [9.509326934814453, 9.553762435913086, 9.502525329589844, 9.370304107666016,
           9.390162467956543, 9.424240112304688, 9.54344654083252, 9.464999198913574]
 BAND = 1e-3
+# seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/tiny.yaml, 24 clips, miniature stage 0
+GOLDEN_TINY = [12.490291595458984, 12.374322891235352, 12.195977210998535, 11.997648239135742,
+               11.733830451965332, 11.655205726623535]
+
+
+def _losses(run: Path) -> list[float]:
+    rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
+    return [float(r["train/loss"]) for r in rows]
+
+
+def _check(losses: list[float], golden: list[float]) -> None:
+    assert len(losses) == len(golden)
+    for step, (got, want) in enumerate(zip(losses, golden)):
+        assert abs(got - want) <= BAND * want, f"step {step}: loss {got:.6f}, golden {want:.6f} (band {BAND:.1%})"
 
 
 @pytest.mark.slow
@@ -31,8 +52,26 @@ def test_smoke_loss_curve_stays_in_its_band(tmp_path, monkeypatch):
                "--config", "configs/scale/smoke.yaml", f"--run_dir={run}",
                f"--data.init_args.drama_root={tmp_path / 'data'}", f"--trainer.max_steps={len(GOLDEN)}",
                "--wandb.mode=disabled"])
-    rows = [r for r in csv.DictReader(open(run / "csv" / "metrics.csv")) if r.get("train/loss")]
-    losses = [float(r["train/loss"]) for r in rows]
-    assert len(losses) == len(GOLDEN)
-    for step, (got, want) in enumerate(zip(losses, GOLDEN)):
-        assert abs(got - want) <= BAND * want, f"step {step}: loss {got:.6f}, golden {want:.6f} (band {BAND:.1%})"
+    _check(_losses(run), GOLDEN)
+
+
+@pytest.mark.slow
+def test_tiny_loss_curve_stays_in_its_band(tmp_path, monkeypatch):
+    from hilmd.artifacts import Stage0Recipe, build
+    from hilmd.cli import build_cli
+
+    monkeypatch.chdir(ROOT)
+    art = tmp_path / "stage0"
+    build(art, Stage0Recipe(**{**MINI, "clip_vision": {**MINI["clip_vision"], "num_hidden_layers": 4}}), progress=False)
+    run = tmp_path / "run"
+    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
+               "--config", "configs/scale/tiny.yaml", f"--run_dir={run}",
+               f"--data.init_args.drama_root={tmp_path / 'data'}",
+               '--data.init_args.synthetic={"clips": 24, "seed": 0, "width": 512, "height": 320, "frames": 6}',
+               "--data.init_args.num_workers=0",
+               f"--model.init_args.vision.pretrained={art / 'clip_vision'}",
+               f"--model.init_args.projection.pretrained={art / 'projection'}",
+               f"--model.init_args.llm.pretrained={art / 'llm'}",
+               f"--trainer.max_steps={len(GOLDEN_TINY)}", "--trainer.log_every_n_steps=1",
+               "--trainer.enable_progress_bar=false", "--wandb.mode=disabled"])
+    _check(_losses(run), GOLDEN_TINY)
