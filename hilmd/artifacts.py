@@ -71,7 +71,7 @@ class Stage0Recipe:
     # with ``answer``, (4, 4, 1) and 600 steps the LM names the risk right from the scene's text
     # description for 65 % of held-out clips instead of 18 % (prior 16 %), from the visual tokens
     # 13 % instead of 11 %, and the fine-tuned captions do not change (docs/results_notes.md).
-    # ``python -m hilmd.artifacts --set llm_loss='"answer"' --set llm_mix='[4, 4, 1]' --set llm_steps=600``.
+    # ``python -m hilmd.artifacts --set llm_loss=answer --set 'llm_mix=[4,4,1]' --set llm_steps=600``.
     llm_loss: str = "all"            # all | answer
     llm_mix: tuple = (1, 1, 1)
     llm_batch: int = 16
@@ -170,6 +170,9 @@ def render_world(recipe: Stage0Recipe, progress: bool = True):
         "crop_labels": np.array(crop_labels), "answers": answers, "trajectories": trajectories, "scenes": scenes,
         "num_classes": len(kinds),
     }
+
+
+ANSWER_FORMS = ("caption", "caption + box", "trajectory")   # the order of each clip's conversations in ``corpus``
 
 
 def corpus(world: dict) -> list[tuple[str, str, str]]:
@@ -291,7 +294,10 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
     model = LlamaForCausalLM(cfg)
     text_labels([], 0, recipe.llm_loss)   # a bad setting fails before training
     enc, starts = zip(*(encode(tokenizer, *c, with_start=True) for c in conversations), strict=True)
-    forms = len(recipe.llm_mix)      # conversation j has answer form j % forms (see ``corpus``)
+    forms = len(ANSWER_FORMS)        # conversation j has answer form j % forms (see ``corpus``)
+    if len(recipe.llm_mix) != forms or min(recipe.llm_mix) < 0 or not sum(recipe.llm_mix):
+        raise ValueError(f"llm_mix needs {forms} non-negative weights, not all 0 ({', '.join(ANSWER_FORMS)}), "
+                         f"got {recipe.llm_mix!r}")
     weights = None if len(set(recipe.llm_mix)) == 1 else torch.tensor(
         [float(recipe.llm_mix[j % forms]) for j in range(len(conversations))])
     params = list(model.parameters())

@@ -222,3 +222,6 @@ def test_weighted_answer_forms_change_the_lm_and_uniform_weights_do_not(tmp_path
     same = lambda x, y: all(torch.equal(outs[x][k], outs[y][k]) for k in outs[x])  # noqa: E731
     assert same("a", "b")
     assert not same("a", "c") and not same("a", "d")
+    for bad in ((1, 1), (1, -1, 1), (0, 0, 0)):
+        with pytest.raises(ValueError, match="llm_mix"):
+            train_llm(conv, tok, Stage0Recipe(**{**MINI, "llm_steps": 1, "llm_mix": bad}), tmp_path / "bad", lambda m: None)
