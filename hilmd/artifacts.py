@@ -49,6 +49,10 @@ from hilmd.env import project_root, setup_environment
 RECIPE_VERSION = "tiny-v3"
 
 
+ANSWER_FORMS = ("caption", "caption + box", "trajectory")   # the order of each clip's conversations in ``corpus``
+LLM_LOSSES = ("all", "answer")   # which tokens of a text conversation the stage-0 LM is trained on
+
+
 @dataclass
 class Stage0Recipe:
     version: str = RECIPE_VERSION
@@ -94,6 +98,15 @@ class Stage0Recipe:
     vit_b: dict = field(default_factory=lambda: dict(
         hidden_size=128, num_hidden_layers=4, num_attention_heads=4, intermediate_size=512,
         image_size=64, patch_size=16))
+
+    def __post_init__(self):
+        """A bad setting fails when the recipe is made, before any rendering or training."""
+        if self.llm_loss not in LLM_LOSSES:
+            raise ValueError(f"llm_loss must be one of {LLM_LOSSES}, got {self.llm_loss!r}")
+        self.llm_mix = tuple(self.llm_mix)
+        if len(self.llm_mix) != len(ANSWER_FORMS) or min(self.llm_mix) < 0 or not sum(self.llm_mix):
+            raise ValueError(f"llm_mix needs {len(ANSWER_FORMS)} non-negative weights, not all 0 "
+                             f"({', '.join(ANSWER_FORMS)}), got {self.llm_mix!r}")
 
 
 def artifacts_dir(root: str | os.PathLike | None = None) -> Path:
@@ -172,9 +185,6 @@ def render_world(recipe: Stage0Recipe, progress: bool = True):
     }
 
 
-ANSWER_FORMS = ("caption", "caption + box", "trajectory")   # the order of each clip's conversations in ``corpus``
-
-
 def corpus(world: dict) -> list[tuple[str, str, str]]:
     """The LM's training conversations: (image-slot text, prompt, answer).
 
@@ -219,10 +229,10 @@ def text_labels(ids: list[int], answer_start: int, loss: str = "answer") -> list
     its eos only (``answer``; the template, the slot and the prompt are IGNORE_INDEX)."""
     from hilmd.text import IGNORE_INDEX
 
+    if loss not in LLM_LOSSES:
+        raise ValueError(f"llm_loss must be one of {LLM_LOSSES}, got {loss!r}")
     if loss == "all":
         return list(ids)
-    if loss != "answer":
-        raise ValueError(f"llm_loss must be answer | all, got {loss!r}")
     return [IGNORE_INDEX] * answer_start + list(ids[answer_start:])
 
 
@@ -292,12 +302,8 @@ def train_llm(conversations: list[tuple[str, str, str]], tokenizer, recipe: Stag
     cfg = LlamaConfig(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                       eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, **recipe.llm)
     model = LlamaForCausalLM(cfg)
-    text_labels([], 0, recipe.llm_loss)   # a bad setting fails before training
     enc, starts = zip(*(encode(tokenizer, *c, with_start=True) for c in conversations), strict=True)
     forms = len(ANSWER_FORMS)        # conversation j has answer form j % forms (see ``corpus``)
-    if len(recipe.llm_mix) != forms or min(recipe.llm_mix) < 0 or not sum(recipe.llm_mix):
-        raise ValueError(f"llm_mix needs {forms} non-negative weights, not all 0 ({', '.join(ANSWER_FORMS)}), "
-                         f"got {recipe.llm_mix!r}")
     weights = None if len(set(recipe.llm_mix)) == 1 else torch.tensor(
         [float(recipe.llm_mix[j % forms]) for j in range(len(conversations))])
     params = list(model.parameters())
@@ -544,8 +550,6 @@ def custom_recipe(settings: list[str]) -> tuple[Stage0Recipe, str]:
             changes[key] = json.loads(value)
         except ValueError:
             changes[key] = value
-        if isinstance(changes[key], list):
-            changes[key] = tuple(changes[key]) if key == "llm_mix" else changes[key]
     digest = hashlib.sha1(json.dumps(changes, sort_keys=True, default=list).encode()).hexdigest()[:8]
     return Stage0Recipe(**changes), f"{RECIPE_VERSION}-{digest}"
 
