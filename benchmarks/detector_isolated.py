@@ -25,19 +25,14 @@ import time
 import numpy as np
 import torch
 
-from hilmd.data.datamodule import DramaRolispDataModule
-from hilmd.data.testing import tiny_text_processor
+from hilmd.data.testing import split_loaders
 from hilmd.model.detector import QueryAwareDetector, box_iou
 from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
 
 
 def load_split(root: str, hr: int, hr_frame: str = "last") -> dict:
-    dm = DramaRolispDataModule(root, video_size=32, hr_size=hr, hr_frame=hr_frame, batch_size=64, num_workers=1,
-                               shuffle=False)
-    dm.text_processor = tiny_text_processor()
-    dm.setup("fit")
     out = {}
-    for split, dl in (("train", dm.train_dataloader()), ("val", dm.val_dataloader())):
+    for split, dl in split_loaders(root, video_size=32, hr_size=hr, hr_frame=hr_frame).items():
         frames, boxes, captions = [], [], []
         for b in dl:
             frames.append((b["hr"] * 255).round().to(torch.uint8))

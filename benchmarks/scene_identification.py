@@ -32,8 +32,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from hilmd.data.datamodule import DramaRolispDataModule
-from hilmd.data.testing import tiny_text_processor
+from hilmd.data.testing import split_loaders
 
 
 def load(root: str, video: int, hr: int) -> tuple[dict, list[str]]:
@@ -43,11 +42,8 @@ def load(root: str, video: int, hr: int) -> tuple[dict, list[str]]:
         s = json.loads(line)
         scenario[s["image_id"]] = s["scenario"]
     names = sorted(set(scenario.values()))
-    dm = DramaRolispDataModule(root, video_size=video, hr_size=hr, batch_size=64, num_workers=1, shuffle=False)
-    dm.text_processor = tiny_text_processor()
-    dm.setup("fit")
     out = {}
-    for split, dl in (("train", dm.train_dataloader()), ("val", dm.val_dataloader())):
+    for split, dl in split_loaders(root, video_size=video, hr_size=hr).items():
         lo, hi, y = [], [], []
         for b in dl:
             lo.append((b["video"][:, -1] * 255).round().to(torch.uint8))

@@ -1,4 +1,5 @@
-"""Small helpers for tests and scripts: a tiny word-level tokenizer and its TextProcessor."""
+"""Small helpers for tests and scripts: a tiny word-level tokenizer and its TextProcessor, and the
+unshuffled train / val batches of a DRAMA-layout benchmark (for the benchmarks' own training loops)."""
 
 from __future__ import annotations
 
@@ -25,3 +26,15 @@ def tiny_tokenizer(extra_text: str = ""):
 
 def tiny_text_processor(num_visual_tokens: int = 4, extra_text: str = "", **kw) -> TextProcessor:
     return TextProcessor(tiny_tokenizer(extra_text), num_visual_tokens=num_visual_tokens, **kw)
+
+
+def split_loaders(root: str, splits=("train", "val"), batch_size: int = 64, **datamodule_kwargs) -> dict:
+    """{split: DataLoader} of a ``DramaRolispDataModule`` on ``root`` in file order (no shuffle, one
+    worker), its text side from ``tiny_text_processor`` (the batches' captions are kept as text)."""
+    from hilmd.data.datamodule import DramaRolispDataModule
+
+    dm = DramaRolispDataModule(root, batch_size=batch_size, num_workers=1, shuffle=False, **datamodule_kwargs)
+    dm.text_processor = tiny_text_processor()
+    dm.setup("fit")
+    make = {"train": dm.train_dataloader, "val": dm.val_dataloader}
+    return {split: make[split]() for split in splits}
