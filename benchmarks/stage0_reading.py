@@ -51,18 +51,11 @@ def load(artifacts: Path):
 
 @torch.no_grad()
 def greedy(lm, tok, emb: torch.Tensor, max_new_tokens: int = 48) -> str:
-    """Greedy decoding from input embeddings (1 x T x D), with the KV cache."""
-    out, cache, x = [], None, emb
-    embed = lm.get_input_embeddings()
-    for _ in range(max_new_tokens):
-        o = lm(inputs_embeds=x, past_key_values=cache, use_cache=True)
-        cache = o.past_key_values
-        nxt = int(o.logits[0, -1].argmax())
-        if nxt == tok.eos_token_id:
-            break
-        out.append(nxt)
-        x = embed(torch.tensor([[nxt]]))
-    return tok.decode(out, skip_special_tokens=True).strip()
+    """Greedy decoding from input embeddings (1 x T x D), as ``HiLMD.generate`` decodes."""
+    out = lm.generate(inputs_embeds=emb, attention_mask=torch.ones(emb.shape[:2], dtype=torch.long),
+                      max_new_tokens=max_new_tokens, do_sample=False, num_beams=1,
+                      eos_token_id=tok.eos_token_id, pad_token_id=tok.pad_token_id)
+    return tok.decode(out[0], skip_special_tokens=True).strip()
 
 
 def main(argv=None) -> int:
