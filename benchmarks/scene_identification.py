@@ -1,6 +1,6 @@
 """How much of the scene does each visual stream carry? Scenario classification on the tiny benchmark.
 
-``python benchmarks/scene_identification.py [--stream clip|hrs|pixels] [--train probe|finetune]
+``python benchmarks/scene_identification.py [--stream clip|video|hrs|pixels] [--train probe|st|finetune]
 [--steps 400] [--seed 0] [--data data/synthetic_tiny] [--clip artifacts/tiny-v3/clip_vision]``
 
 The synthetic benchmark records each clip's scenario (crossing pedestrian, cut-in, braking lead,
@@ -11,6 +11,11 @@ the training split and prints its validation accuracy beside the majority class'
 * ``clip``: the stage-0 CLIP tower on the 64² frame the temporal stream sees (its pooled tokens,
   exactly as the model computes them); ``probe`` keeps it frozen under a linear head (what a
   frozen-ViT model can read off its tokens), ``finetune`` trains it too (what 64² can carry);
+* ``video``: the same tower on all the clip's frames (5 at the tiny scale), the head on every
+  frame's tokens side by side; ``probe`` runs the frozen tower frame by frame (can a linear head
+  read motion off frozen per-frame tokens?), ``st`` adds the video model's ST-Adapters to the
+  frozen tower and trains them with the head (what HiLM-D's video stream can learn to see, at the
+  tiny scale's adapter width 32 and learning rate 1e-3), ``finetune`` trains the tower as well;
 * ``hrs``: the HRS CNN on the HR frame (192² at the tiny scale), trained from scratch with the
   head (``finetune`` only: it has no pretrained weights to probe);
 * ``pixels``: a linear head on the 64² frame average-pooled to 16² (the floor).
@@ -36,7 +41,7 @@ from hilmd.data.testing import split_loaders
 
 
 def load(root: str, video: int, hr: int) -> tuple[dict, list[str]]:
-    """Keyframes (64² and HR, uint8) and scenario labels of the train and val splits."""
+    """Clips (T x 64², uint8), HR keyframes (uint8) and scenario labels of the train and val splits."""
     scenario = {}
     for line in (Path(root) / "synthetic_scenes.jsonl").read_text().splitlines():
         s = json.loads(line)
@@ -46,27 +51,39 @@ def load(root: str, video: int, hr: int) -> tuple[dict, list[str]]:
     for split, dl in split_loaders(root, video_size=video, hr_size=hr).items():
         lo, hi, y = [], [], []
         for b in dl:
-            lo.append((b["video"][:, -1] * 255).round().to(torch.uint8))
+            lo.append((b["video"] * 255).round().to(torch.uint8))
             hi.append((b["hr"][:, -1] * 255).round().to(torch.uint8))
             y += [names.index(scenario[i]) for i in b["image_id"]]
         out[split] = (torch.cat(lo), torch.cat(hi), torch.tensor(y))
     return out, names
 
 
-def build(stream: str, train: str, clip: str, classes: int):
+def build(stream: str, train: str, clip: str, classes: int, num_frames: int = 5):
     """(feature function of uint8 frames, its modules, head, trainable parameters, which frame it reads)."""
+    if train == "st" and stream != "video":
+        raise SystemExit("--train st trains the ST-Adapters of the video stream: use --stream video")
     if stream == "pixels":
         head = torch.nn.Linear(3 * 16 * 16, classes)
-        return (lambda x: F.adaptive_avg_pool2d(x.float() / 255, 16).flatten(1)), [], head, list(head.parameters()), 0
-    if stream == "clip":
+        feats = lambda x: F.adaptive_avg_pool2d(x[:, -1].float() / 255, 16).flatten(1)  # noqa: E731
+        return feats, [], head, list(head.parameters()), 0
+    if stream in ("clip", "video"):
         from hilmd.model.vision import TemporalStream, build_vit
 
-        enc = TemporalStream(build_vit("clip", pretrained=clip), "clip", num_frames=1, st_adapter=False,
-                             pool_tokens=16)
+        frames = num_frames if stream == "video" else 1
+        st = train == "st"
+        enc = TemporalStream(build_vit("clip", pretrained=clip), "clip", num_frames=frames if st else 1,
+                             st_adapter=st, st_adapter_dim=32, pool_tokens=16)
         enc.vit.requires_grad_(train == "finetune")
-        head = torch.nn.Linear(enc.num_tokens * enc.dim, classes)                  # all 16 tokens, in place
-        params = list(head.parameters()) + (list(enc.vit.parameters()) if train == "finetune" else [])
-        return (lambda x: enc(x[:, None].float() / 255).flatten(1)), [enc], head, params, 0
+        head = torch.nn.Linear(frames * enc.tokens_per_frame * enc.dim, classes)   # every token, in place
+        params = list(head.parameters())
+        params += list(enc.vit.parameters()) if train == "finetune" else []
+        params += list(enc.st_adapters.parameters()) if st else []
+        if st:   # the ST-Adapters see the clip together
+            feats = lambda x: enc(x.float() / 255).flatten(1)  # noqa: E731
+        else:    # one frame at a time (the keyframe for ``clip``), tokens side by side
+            feats = lambda x: torch.cat([enc(x[:, t:t + 1].float() / 255).flatten(1)  # noqa: E731
+                                         for t in range(x.shape[1] - frames, x.shape[1])], dim=1)
+        return feats, [enc], head, params, 0
     if train != "finetune":
         raise SystemExit("--stream hrs has no pretrained weights to probe: use --train finetune")
     from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
@@ -81,8 +98,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="data/synthetic_tiny")
     ap.add_argument("--clip", default="artifacts/tiny-v3/clip_vision")
-    ap.add_argument("--stream", default="clip", choices=["clip", "hrs", "pixels"])
-    ap.add_argument("--train", default="probe", choices=["probe", "finetune"])
+    ap.add_argument("--stream", default="clip", choices=["clip", "video", "hrs", "pixels"])
+    ap.add_argument("--train", default="probe", choices=["probe", "st", "finetune"])
     ap.add_argument("--video", type=int, default=64)
     ap.add_argument("--hr", type=int, default=192)
     ap.add_argument("--steps", type=int, default=400)
@@ -91,8 +108,9 @@ def main(argv=None) -> None:
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     data, names = load(a.data, a.video, a.hr)
-    feats, modules, head, params, which = build(a.stream, a.train, a.clip, len(names))
-    opt = torch.optim.AdamW(params, lr=2e-3 if a.stream == "hrs" else 5e-4, weight_decay=0.05)
+    feats, modules, head, params, which = build(a.stream, a.train, a.clip, len(names), data["train"][0].shape[1])
+    lr = 2e-3 if a.stream == "hrs" else 1e-3 if a.train == "st" else 5e-4   # st: the tiny scale's lr_mllm
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.05)
     x_tr, y_tr = data["train"][which], data["train"][2]
     x_va, y_va = data["val"][which], data["val"][2]
     g = torch.Generator().manual_seed(a.seed)
@@ -129,7 +147,7 @@ def main(argv=None) -> None:
     for step in range(a.steps):
         idx = torch.randint(len(y_tr), (a.batch,), generator=g)
         x = x_tr[idx]
-        flip = torch.rand(len(idx), 1, 1, 1, generator=g) < 0.5   # left-right flips as augmentation
+        flip = torch.rand((len(idx),) + (1,) * (x.ndim - 1), generator=g) < 0.5   # left-right flips
         x = torch.where(flip, x.flip(-1), x)
         loss = F.cross_entropy(head(feats(x)), y_tr[idx])
         opt.zero_grad()
