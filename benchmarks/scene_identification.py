@@ -1,11 +1,13 @@
 """How much of the scene does each visual stream carry? Scenario classification on the tiny benchmark.
 
 ``python benchmarks/scene_identification.py [--stream clip|video|hrs|pixels] [--train probe|st|finetune]
-[--steps 400] [--seed 0] [--data data/synthetic_tiny] [--clip artifacts/tiny-v3/clip_vision]``
+[--label scenario|risk|object|suggestion] [--steps 400] [--seed 0] [--data data/synthetic_tiny]
+[--clip artifacts/tiny-v3/clip_vision]``
 
 The synthetic benchmark records each clip's scenario (crossing pedestrian, cut-in, braking lead,
 red light, cones, ...: 14 kinds, ``synthetic_scenes.jsonl``); the caption's risk sentence and the
-suggestion follow from it. This trains a classifier of the scenario from the clip's keyframe on
+suggestion follow from it. This trains a classifier of the scenario (or, with ``--label``, of one
+part of the reference caption, the classes the captions' part accuracies score) from the clip on
 the training split and prints its validation accuracy beside the majority class's:
 
 * ``clip``: the stage-0 CLIP tower on the 64² frame the temporal stream sees (its pooled tokens,
@@ -38,22 +40,33 @@ import torch
 import torch.nn.functional as F
 
 from hilmd.data.testing import split_loaders
+from hilmd.evaluation.parts import caption_part
 
 
-def load(root: str, video: int, hr: int) -> tuple[dict, list[str]]:
-    """Clips (T x 64², uint8), HR keyframes (uint8) and scenario labels of the train and val splits."""
-    scenario = {}
-    for line in (Path(root) / "synthetic_scenes.jsonl").read_text().splitlines():
-        s = json.loads(line)
-        scenario[s["image_id"]] = s["scenario"]
-    names = sorted(set(scenario.values()))
+def targets(root: str, label: str) -> dict[str, str]:
+    """image_id -> the class to predict: the clip's scenario (``synthetic_scenes.jsonl``) or one part
+    of its reference caption (``rolisp/{train,val,test}.json``, as ``hilmd.evaluation.parts`` scores it)."""
+    if label == "scenario":
+        lines = (Path(root) / "synthetic_scenes.jsonl").read_text().splitlines()
+        return {s["image_id"]: s["scenario"] for s in map(json.loads, lines)}
+    out = {}
+    for split in ("train", "val", "test"):
+        for a in json.loads((Path(root) / "rolisp" / f"{split}.json").read_text())["annotations"]:
+            out[a["image_id"]] = caption_part(a["caption"], label)
+    return out
+
+
+def load(root: str, video: int, hr: int, label: str = "scenario") -> tuple[dict, list[str]]:
+    """Clips (T x 64², uint8), HR keyframes (uint8) and class labels of the train and val splits."""
+    label_of = targets(root, label)
+    names = sorted(set(label_of.values()))
     out = {}
     for split, dl in split_loaders(root, video_size=video, hr_size=hr).items():
         lo, hi, y = [], [], []
         for b in dl:
             lo.append((b["video"] * 255).round().to(torch.uint8))
             hi.append((b["hr"][:, -1] * 255).round().to(torch.uint8))
-            y += [names.index(scenario[i]) for i in b["image_id"]]
+            y += [names.index(label_of[i]) for i in b["image_id"]]
         out[split] = (torch.cat(lo), torch.cat(hi), torch.tensor(y))
     return out, names
 
@@ -105,9 +118,11 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--label", default="scenario", choices=["scenario", "risk", "object", "suggestion"],
+                    help="what to predict: the scenario, or a part of the reference caption")
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
-    data, names = load(a.data, a.video, a.hr)
+    data, names = load(a.data, a.video, a.hr, a.label)
     feats, modules, head, params, which = build(a.stream, a.train, a.clip, len(names), data["train"][0].shape[1])
     lr = 2e-3 if a.stream == "hrs" else 1e-3 if a.train == "st" else 5e-4   # st: the tiny scale's lr_mllm
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.05)
@@ -139,7 +154,7 @@ def main(argv=None) -> None:
             opt.step()
         majority = 100 * torch.bincount(y_va).max().item() / len(y_va)
         acc = 100 * float((head(f_va).argmax(1) == y_va).float().mean())
-        print(f"val scenario accuracy {acc:.1f} %  (majority class {majority:.1f} %, {len(names)} scenarios, "
+        print(f"val {a.label} accuracy {acc:.1f} %  (majority class {majority:.1f} %, {len(names)} classes, "
               f"{len(y_tr)} train / {len(y_va)} val clips)  {vars(a)}")
         return
     for m in modules:
@@ -157,8 +172,8 @@ def main(argv=None) -> None:
             print(f"step {step + 1:4d} {time.time() - t0:5.0f}s loss {float(loss):.3f} val acc {100 * val_acc():.1f} %",
                   flush=True)
     majority = 100 * torch.bincount(y_va).max().item() / len(y_va)
-    print(f"val scenario accuracy {100 * val_acc():.1f} %  (majority class {majority:.1f} %, {len(names)} "
-          f"scenarios, {len(y_tr)} train / {len(y_va)} val clips)  {vars(a)}")
+    print(f"val {a.label} accuracy {100 * val_acc():.1f} %  (majority class {majority:.1f} %, {len(names)} "
+          f"classes, {len(y_tr)} train / {len(y_va)} val clips)  {vars(a)}")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 import pytest
 
-from hilmd.evaluation.parts import part_accuracy, sentences, summarize
+from hilmd.evaluation.parts import caption_part, part_accuracy, sentences, summarize
 
 REFS = {
     "a": "there is blue van cutting into the ego lane. The ego car may move straight ahead. Please need to halt.",
@@ -17,6 +17,17 @@ REFS = {
 def test_sentences_split_on_full_stops_only():
     s = sentences("There is X.  The ego car may turn.\nPlease with care, navigate around it.")
     assert s == ["there is x.", "the ego car may turn.", "please with care, navigate around it."]
+
+
+def test_caption_part_is_what_part_accuracy_compares():
+    c = REFS["c"]
+    assert caption_part(c, "object") == "there is pedestrian wearing"
+    assert caption_part(c, "suggestion") == "please kindly give way."
+    assert caption_part(c, "intention") == "the ego car may move straight ahead."
+    assert caption_part("there is a cone.", "suggestion") == ""           # a missing sentence is ''
+    assert caption_part(c, "all") == tuple(sentences(c))
+    with pytest.raises(ValueError, match="caption part must be one of"):
+        caption_part(c, "colour")
 
 
 def test_perfect_predictions_score_100_and_the_prior_is_the_most_frequent_sentence():

@@ -37,6 +37,18 @@ def _object(sentence: str) -> str:
     return " ".join(sentence.split()[:4])
 
 
+_GETTERS = {"risk": lambda s: s[0], "intention": lambda s: s[1], "suggestion": lambda s: s[2],
+            "object": lambda s: _object(s[0]), "all": lambda s: tuple(s[:3])}
+
+
+def caption_part(caption: str, part: str) -> str | tuple:
+    """One scored part of a caption (``risk``, ``intention``, ``suggestion``, ``object`` or ``all``),
+    as :func:`part_accuracy` compares it; a missing sentence is ''."""
+    if part not in _GETTERS:
+        raise ValueError(f"caption part must be one of {', '.join(_GETTERS)}, got {part!r}")
+    return _GETTERS[part](sentences(caption) + [""] * 3)
+
+
 def part_accuracy(predictions: Mapping[str, str], references: Mapping[str, str]) -> dict[str, float]:
     """Exact-match accuracy (%) of each part over the clips of ``references`` (id -> caption).
 
@@ -53,9 +65,7 @@ def part_accuracy(predictions: Mapping[str, str], references: Mapping[str, str])
     hyps = {k: sentences(predictions[k]) + [""] * 3 if k in predictions else [""] * 3 for k in references}
     n = len(refs)
     out: dict[str, float] = {}
-    getters = {"risk": lambda s: s[0], "intention": lambda s: s[1], "suggestion": lambda s: s[2],
-               "object": lambda s: _object(s[0]), "all": lambda s: tuple(s[:3])}
-    for key, get in getters.items():
+    for key, get in _GETTERS.items():
         out[key] = 100.0 * sum(get(hyps[k]) == get(refs[k]) for k in refs) / n
         most = Counter(get(r) for r in refs.values()).most_common(1)[0][1]
         out[key + "_prior"] = 100.0 * most / n
