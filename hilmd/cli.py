@@ -13,7 +13,10 @@ What this CLI adds to Lightning's:
   directory; the resolved config is logged to the W&B run; trainable / frozen parameter counts are
   logged with the hyperparameters;
 * ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
-  start per sweep cell).
+  start per sweep cell);
+* with ``--ckpt_path``, the command line's model settings win over the checkpoint's saved
+  hyperparameters (Lightning's CLI does it the other way round, silently), and a warning names
+  every setting where the two differ.
 """
 
 from __future__ import annotations
@@ -134,6 +137,34 @@ class HiLMDCLI(LightningCLI):
         parser.add_argument("--test_after_fit", type=bool, default=False, help="test the final weights after fit")
         parser.add_argument("--wandb", type=WandbSettings, default=WandbSettings(), help="W&B logging")
 
+    # -- a checkpoint's hyperparameters ---------------------------------------------------------
+    def _parse_ckpt_path(self) -> None:
+        """With ``--ckpt_path``, Lightning replaces the model's whole config by the hyperparameters
+        saved in the checkpoint, over whatever the command line says: ``test --ckpt_path C
+        --model.init_args.generation.num_beams=5`` would decode greedily without a word. Here the
+        command line wins; the checkpoint's hyperparameters are used only when the command line gives
+        no model (``--config`` or ``--model``), and every key where the two differ is named in a
+        warning. (A checkpoint whose trainable weights do not fit the model fails when it is loaded.)
+        """
+        sub = self.config.get("subcommand")
+        model = self.config[sub].get("model") if sub else None
+        if not model or not model.get("class_path"):
+            return super()._parse_ckpt_path()
+        ckpt_path = self.config[sub].get("ckpt_path")
+        if not ckpt_path or not Path(ckpt_path).is_file():
+            return None
+        import torch
+
+        saved = torch.load(ckpt_path, weights_only=True, map_location="cpu").get("hyper_parameters", {})
+        saved = {k: v for k, v in saved.items() if not k.startswith("_")}
+        given = model.get("init_args")
+        given = given.as_dict() if hasattr(given, "as_dict") else dict(given or {})
+        differ = _differences(saved, given)
+        if differ:
+            warnings.warn(f"{ckpt_path}: the command line's model settings differ from the checkpoint's "
+                          f"hyperparameters and are used: " + "; ".join(differ), stacklevel=2)
+        return None
+
     # -- run directory and loggers --------------------------------------------------------------
     def _cfg(self):
         return self.config[self.subcommand] if self.subcommand else self.config
@@ -187,6 +218,21 @@ class HiLMDCLI(LightningCLI):
     def after_fit(self) -> None:
         if self._cfg().get("test_after_fit"):
             self.trainer.test(self.model, datamodule=self.datamodule)
+
+
+def _differences(saved: dict, given: dict, prefix: str = "") -> list[str]:
+    """'key: checkpoint -> command line' for every setting in ``saved`` that ``given`` sets otherwise."""
+    out = []
+    for key, value in saved.items():
+        if key not in given:
+            continue
+        other = given[key]
+        other = other.as_dict() if hasattr(other, "as_dict") else other
+        if isinstance(value, dict) and isinstance(other, dict):
+            out += _differences(value, other, f"{prefix}{key}.")
+        elif value != other and not (isinstance(value, (list, tuple)) and list(value) == list(other or [])):
+            out.append(f"{prefix}{key}: {value!r} -> {other!r}")
+    return out
 
 
 def build_cli(args: list[str] | None = None, run: bool = True) -> HiLMDCLI:

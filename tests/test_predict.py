@@ -30,6 +30,17 @@ def test_predict_on_a_clip_folder_and_a_video_file(tmp_path, monkeypatch, capsys
     shutil.copyfile(src / "movie.gif", clips / "clip_b.gif")
     assert [c["name"] for c in discover_clips(clips)] == ["clip_a", "clip_b"]
 
+    # `test --ckpt_path` with a setting on the command line: the command line wins over the
+    # checkpoint's saved hyperparameters (Lightning's own CLI would decode with the saved ones), and
+    # the difference is named
+    with pytest.warns(UserWarning, match=r"generation\.max_new_tokens: 8 -> 3; generation\.num_beams: 1 -> 2"):
+        build_cli(["test", "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}",
+                   f"--data.init_args.drama_root={data}", "--model.init_args.generation.num_beams=2",
+                   "--model.init_args.generation.max_new_tokens=3", "--trainer.limit_test_batches=1",
+                   f"--run_dir={tmp_path / 'test'}", "--wandb.mode=disabled"])
+    decoding = json.loads((tmp_path / "test" / "test_metrics.json").read_text())["decoding"]
+    assert decoding["num_beams"] == 2 and decoding["max_new_tokens"] == 3
+
     out = tmp_path / "predict"
     capsys.readouterr()
     build_cli(["predict", "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}",
