@@ -32,33 +32,18 @@ the low-resolution stream at all, and how much more the HR frame holds.
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 
 from hilmd.data.testing import split_loaders
-from hilmd.evaluation.parts import caption_part
-
-
-def targets(root: str, label: str) -> dict[str, str]:
-    """image_id -> the class to predict: the clip's scenario (``synthetic_scenes.jsonl``) or one part
-    of its reference caption (``rolisp/{train,val,test}.json``, as ``hilmd.evaluation.parts`` scores it)."""
-    if label == "scenario":
-        lines = (Path(root) / "synthetic_scenes.jsonl").read_text().splitlines()
-        return {s["image_id"]: s["scenario"] for s in map(json.loads, lines)}
-    out = {}
-    for split in ("train", "val", "test"):
-        for a in json.loads((Path(root) / "rolisp" / f"{split}.json").read_text())["annotations"]:
-            out[a["image_id"]] = caption_part(a["caption"], label)
-    return out
+from hilmd.evaluation.probe import LABELS, clip_labels, linear_probe
 
 
 def load(root: str, video: int, hr: int, label: str = "scenario") -> tuple[dict, list[str]]:
     """Clips (T x 64², uint8), HR keyframes (uint8) and class labels of the train and val splits."""
-    label_of = targets(root, label)
+    label_of = clip_labels(root, label)
     names = sorted(set(label_of.values()))
     out = {}
     for split, dl in split_loaders(root, video_size=video, hr_size=hr).items():
@@ -118,7 +103,7 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--label", default="scenario", choices=["scenario", "risk", "object", "suggestion"],
+    ap.add_argument("--label", default="scenario", choices=LABELS,
                     help="what to predict: the scenario, or a part of the reference caption")
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
@@ -145,15 +130,8 @@ def main(argv=None) -> None:
         with torch.no_grad():
             f_tr = torch.cat([feats(x_tr[i:i + 64]) for i in range(0, len(y_tr), 64)])
             f_va = torch.cat([feats(x_va[i:i + 64]) for i in range(0, len(y_va), 64)])
-        mu, sd = f_tr.mean(0), f_tr.std(0) + 1e-6
-        f_tr, f_va = (f_tr - mu) / sd, (f_va - mu) / sd
-        opt = torch.optim.AdamW(head.parameters(), lr=1e-2, weight_decay=1e-2)
-        for _ in range(a.steps):
-            opt.zero_grad()
-            F.cross_entropy(head(f_tr), y_tr).backward()
-            opt.step()
-        majority = 100 * torch.bincount(y_va).max().item() / len(y_va)
-        acc = 100 * float((head(f_va).argmax(1) == y_va).float().mean())
+        r = linear_probe((f_tr, y_tr), (f_va, y_va), steps=a.steps, head=head)
+        acc, majority = r["accuracy"], r["majority"]
         print(f"val {a.label} accuracy {acc:.1f} %  (majority class {majority:.1f} %, {len(names)} classes, "
               f"{len(y_tr)} train / {len(y_va)} val clips)  {vars(a)}")
         return

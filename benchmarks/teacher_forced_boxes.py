@@ -15,34 +15,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 
 def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float | None:
     """None when the run has no detector head (its boxes are written as text: nothing to force)."""
-    from hilmd.cli import build_cli
+    from hilmd.cli import load_run
     from hilmd.model.detector import box_iou
 
-    config = yaml.safe_load((run / "config.yaml").read_text())
-    for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit"):
-        config.pop(key, None)
-    with tempfile.TemporaryDirectory() as scratch:
-        cfg = Path(scratch) / "config.yaml"
-        cfg.write_text(yaml.safe_dump(config))
-        cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled"],
-                        run=False)
-    model, dm = cli.model, cli.datamodule
+    model, dm = load_run(run)
     if model.detector is None:
         return None
-    state = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=False)["state_dict"]
-    model.load_state_dict(state)
-    model.eval()
-    dm.text_processor = model.text_processor
     dm.setup("test" if split == "test" else "fit")
     loader = dm.test_dataloader() if split == "test" else dm.val_dataloader()
     ious = []

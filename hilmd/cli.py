@@ -240,6 +240,36 @@ def build_cli(args: list[str] | None = None, run: bool = True) -> HiLMDCLI:
     return HiLMDCLI(args=args, run=run)
 
 
+def load_run(run: str | Path, checkpoint: str = "final.ckpt", overrides: list[str] | None = None):
+    """A run directory back as (model with its trained weights, in eval mode; its data module).
+
+    ``run`` holds ``config.yaml`` and ``checkpoints/<checkpoint>`` (every CLI run and sweep cell
+    does); ``overrides`` are extra ``--key=value`` arguments (e.g. ``--data.init_args.shuffle=false``).
+    The data module shares the model's text processor and is not set up yet. Nothing is written
+    into ``run``.
+    """
+    import tempfile
+
+    import torch
+    import yaml
+
+    run = Path(run)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit"):
+        config.pop(key, None)
+    with tempfile.TemporaryDirectory() as scratch:
+        cfg = Path(scratch) / "config.yaml"
+        cfg.write_text(yaml.safe_dump(config))
+        cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled",
+                         *(overrides or [])], run=False)
+    model, dm = cli.model, cli.datamodule
+    state = torch.load(run / "checkpoints" / checkpoint, map_location="cpu", weights_only=False)["state_dict"]
+    model.load_state_dict(state)
+    model.eval()
+    dm.text_processor = model.text_processor
+    return model, dm
+
+
 def main() -> None:
     HiLMDCLI()
 
