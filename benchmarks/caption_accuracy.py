@@ -14,15 +14,10 @@ are (distinct captions, share of the most frequent one).
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 
-from hilmd.evaluation.parts import COLUMNS, run_accuracy, summarize
-
-
-def row_name(run: Path) -> str:
-    return re.sub(r"-seed\d+-[0-9a-f]+$", "", run.name)
+from hilmd.evaluation.parts import COLUMNS, run_accuracy, summarize, sweep_row
 
 
 def main(argv=None) -> int:
@@ -36,7 +31,7 @@ def main(argv=None) -> int:
     for run in a.runs:
         acc = run_accuracy(run, a.references)
         prior = prior or acc
-        results.setdefault(row_name(run) if a.by_row else run.name, []).append(acc)
+        results.setdefault(sweep_row(run) if a.by_row else run.name, []).append(acc)
     width = max(len(k) for k in results)
     print(f"{'run':{width}}  " + "  ".join(f"{c:>12}" for c in COLUMNS) + "  distinct  mode share")
     print(f"{'(most frequent sentence)':{width}}  " + "  ".join(f"{prior[c + '_prior']:12.1f}" for c in COLUMNS))

@@ -1,7 +1,7 @@
 """Where does a trained run lose what its clips show? Linear probes along the caption pathway.
 
 ``python benchmarks/readout_probe.py RUN_DIR [RUN_DIR ...] [--label suggestion|object|scenario|risk]
-[--steps 400] [--seed 0] [--no-captions]``
+[--steps 400] [--seed 0] [--no-captions] [--by-row]``
 
 RUN_DIR is a CLI run directory (``config.yaml`` + ``checkpoints/final.ckpt``; every sweep cell is
 one). For the training and validation clips of the run's own benchmark, this takes three readings
@@ -14,7 +14,8 @@ of the label (by default the caption's suggestion, a near-deterministic function
 * ``captions``: the run's own greedy captions on the validation clips, scored as
   ``hilmd.evaluation.parts`` scores them (skipped with ``--no-captions``).
 
-All three on the validation split, beside the majority class. A probe above the captions says
+All three on the validation split, beside the majority class, one line per run; ``--by-row`` adds
+a markdown table of each sweep row's mean ± std over its seeds. A probe above the captions says
 that the information reached that point and was lost after it. Probes are trained on the
 training split (``hilmd.evaluation.probe.linear_probe``, full-batch, standardised features).
 """
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import torch
 
-from hilmd.evaluation.parts import caption_part
+from hilmd.evaluation.parts import caption_part, summarize, sweep_row
 from hilmd.evaluation.probe import LABELS, clip_labels, linear_probe
 
 
@@ -71,14 +72,25 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-captions", action="store_true", help="skip generating the validation captions")
+    ap.add_argument("--by-row", action="store_true", help="also a table of mean ± std over each sweep row's seeds")
     a = ap.parse_args(argv)
     print(f"val {a.label} accuracy (%): probes on the LLM's visual tokens and on its state where it starts "
           f"writing, and the run's own captions")
+    rows: dict[str, list[dict]] = {}
     for run in a.runs:
         r = readings(run, a.label, a.steps, a.seed, not a.no_captions)
+        rows.setdefault(sweep_row(run), []).append(r)
         caps = f"{r['captions']:5.1f}" if "captions" in r else "   - "
         print(f"{run.name}: tokens {r['tokens']:5.1f}  state {r['state']:5.1f}  captions {caps}  "
               f"(majority {r['majority']:.1f})", flush=True)
+    if a.by_row:
+        keys = [k for k in ("tokens", "state", "captions") if all(k in r for v in rows.values() for r in v)]
+        print(f"\n| row ({a.label}, val) | seeds | " + " | ".join(keys) + " | majority |")
+        print("|---|---|" + "---|" * (len(keys) + 1))
+        for name, runs in rows.items():
+            s = summarize(runs)
+            print(f"| {name} | {len(runs)} | " + " | ".join(f"{s[k][0]:.1f} ± {s[k][1]:.1f}" for k in keys)
+                  + f" | {s['majority'][0]:.1f} |")
     return 0
 
 

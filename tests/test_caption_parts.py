@@ -1,8 +1,10 @@
 """hilmd.evaluation.parts: per-sentence exact-match accuracy of ROLISP captions, with its prior."""
 
+from pathlib import Path
+
 import pytest
 
-from hilmd.evaluation.parts import caption_part, part_accuracy, sentences, summarize
+from hilmd.evaluation.parts import caption_part, part_accuracy, sentences, summarize, sweep_row
 
 REFS = {
     "a": "there is blue van cutting into the ego lane. The ego car may move straight ahead. Please need to halt.",
@@ -28,6 +30,12 @@ def test_caption_part_is_what_part_accuracy_compares():
     assert caption_part(c, "all") == tuple(sentences(c))
     with pytest.raises(ValueError, match="caption part must be one of"):
         caption_part(c, "colour")
+
+
+def test_sweep_row_drops_the_seed_and_key_of_a_cell():
+    assert sweep_row(Path("results/trends/ours-w-o-st-seed0-6fd841ccd5")) == "ours-w-o-st"
+    assert sweep_row(Path("results/trends/w-o-alpha-seed12-27b9a7180a/")) == "w-o-alpha"
+    assert sweep_row("/tmp/my-run") == "my-run"                                  # not a cell: its own row
 
 
 def test_perfect_predictions_score_100_and_the_prior_is_the_most_frequent_sentence():

@@ -63,7 +63,7 @@ def test_clip_labels_are_the_scenario_or_the_scored_part_of_the_reference(tmp_pa
 
 
 @pytest.mark.slow
-def test_readout_probe_on_a_trained_smoke_run(tmp_path, monkeypatch):
+def test_readout_probe_on_a_trained_smoke_run(tmp_path, monkeypatch, capsys):
     from hilmd.cli import build_cli
 
     monkeypatch.chdir(ROOT)
@@ -84,3 +84,9 @@ def test_readout_probe_on_a_trained_smoke_run(tmp_path, monkeypatch):
     assert all(0.0 <= r[k] <= 100.0 for k in r)
     # the captions are the run's own: scored against the references one by one
     assert r["captions"] * len(val) / 100 == pytest.approx(round(r["captions"] * len(val) / 100))
+    # the command line: one line per run, then the row table
+    capsys.readouterr()
+    assert mod.main([str(run), "--steps", "10", "--by-row"]) == 0
+    out = capsys.readouterr().out
+    assert f"{run.name}: tokens" in out and "| row (suggestion, val) | seeds | tokens | state | captions |" in out
+    assert f"| {run.name} | 1 | {r['tokens']:.1f} ± 0.0 |" in out       # the same probe, rerun: same numbers

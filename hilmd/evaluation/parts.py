@@ -86,6 +86,12 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, tuple[float, float]
 COLUMNS = ("object", "risk", "intention", "suggestion")
 
 
+def sweep_row(run: Path) -> str:
+    """A sweep cell's row: its directory name without the seed and key (``ours-w-o-st-seed0-6fd8…``
+    -> ``ours-w-o-st``); any other directory name is its own row."""
+    return re.sub(r"-seed\d+-[0-9a-f]+$", "", Path(run).name)
+
+
 def references_of(run: Path) -> Path:
     """The ROLISP test file a CLI run directory was tested on (its ``config.yaml``'s data block; a
     relative path there is relative to the project root, where the CLI runs)."""
