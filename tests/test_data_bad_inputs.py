@@ -145,3 +145,28 @@ def test_unmapped_raw_answer_when_building(tmp_path):
     p.write_text(json.dumps(recs))
     with pytest.raises(ValueError, match=r"record #2 .*'Do a barrel roll'"):
         DramaRolispDataModule(str(r)).prepare_data()
+
+
+def test_synthetic_settings_from_the_command_line_are_converted_and_checked(pristine):
+    from hilmd.data.synthetic import GenConfig
+
+    # `--data.init_args.synthetic.clips=4000` reaches the data module as the string '4000'
+    assert GenConfig.from_settings({"clips": "4000", "max_iou": "0.4"}) == GenConfig(clips=4000, max_iou=0.4)
+    with pytest.raises(ValueError, match=r"data\.init_args\.synthetic\.clips: expected int, got '4k'"):
+        DramaRolispDataModule(str(pristine), synthetic={**SYN, "clips": "4k"}).prepare_data()
+    with pytest.raises(ValueError, match=r"unknown setting\(s\) clipz; the generator's settings are clips, seed"):
+        GenConfig.from_settings({"clipz": 3})
+    for bad in ({"clips": 2.5}, {"clips": True}, {"video_format": 3}):
+        with pytest.raises(ValueError, match="expected"):
+            GenConfig.from_settings(bad)
+
+
+def test_a_benchmark_generated_with_other_settings_is_not_reused(pristine):
+    before = (pristine / "integrated_output_v2.json").read_bytes()
+    DramaRolispDataModule(str(pristine), synthetic=dict(SYN)).prepare_data()       # the same settings: reused
+    # the same numbers as strings (as the command line gives them) are the same settings
+    DramaRolispDataModule(str(pristine), synthetic={k: str(v) for k, v in SYN.items()}).prepare_data()
+    with pytest.raises(ValueError, match=r"raw holds a synthetic benchmark generated with other settings "
+                                         r"\(clips: 12 there, 40 asked for\)"):
+        DramaRolispDataModule(str(pristine), synthetic={**SYN, "clips": 40}).prepare_data()
+    assert (pristine / "integrated_output_v2.json").read_bytes() == before     # nothing was touched

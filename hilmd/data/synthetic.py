@@ -52,6 +52,7 @@ Deterministic per seed: clip ``i`` draws from ``numpy.random.default_rng([seed, 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -679,6 +680,29 @@ class GenConfig:
     shuffle_fraction: float = 0.2
     max_iou: float = 0.5
     png_compression: int = 3
+
+    @classmethod
+    def from_settings(cls, settings: dict, where: str = "synthetic") -> GenConfig:
+        """A config from user settings (YAML or ``--data.init_args.synthetic.clips=4000``, which
+        arrives as the string '4000'): unknown keys and values of the wrong type are errors that
+        name the key; numbers given as strings are converted."""
+        fields = {f.name: f.type if isinstance(f.type, str) else f.type.__name__ for f in dataclasses.fields(cls)}
+        unknown = sorted(set(settings) - set(fields))
+        if unknown:
+            raise ValueError(f"{where}: unknown setting(s) {', '.join(unknown)}; the generator's settings are "
+                             f"{', '.join(fields)}")
+        values = {}
+        for key, value in settings.items():
+            kind = {"int": int, "float": float, "str": str}[fields[key]]
+            try:
+                if isinstance(value, bool) or (kind is int and isinstance(value, float) and not value.is_integer()):
+                    raise ValueError
+                values[key] = kind(value) if kind is not str else value
+                if kind is str and not isinstance(value, str):
+                    raise ValueError
+            except (TypeError, ValueError):
+                raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}") from None
+        return cls(**values)
 
 
 def make_clip(cfg: GenConfig, i: int):
