@@ -83,3 +83,15 @@ def test_trajectory_user_file_with_frames(tmp_path):
     check_batch(b)
     assert b["video"].shape == (1, 5, 3, 8, 8)
     assert b["hr"][0, 0].mean().item() == pytest.approx(180 / 255, abs=1e-3)  # the last frame
+
+
+def test_shikra_synthetic_settings_from_the_command_line(tmp_path):
+    from hilmd.data.shikra import ShikraRDDataModule
+
+    dm = ShikraRDDataModule(str(tmp_path / "rd" / "rd.jsonl"), synthetic={"samples": "6", "seed": "1"})
+    dm.prepare_data()                                                  # '6' as the command line gives it
+    assert len((tmp_path / "rd" / "rd.jsonl").read_text().splitlines()) == 6
+    for bad, msg in (({"samples": "six"}, r"synthetic\.samples: expected int, got 'six'"),
+                     ({"sample": 6}, r"unknown setting\(s\) sample; expected samples, seed")):
+        with pytest.raises(ValueError, match=msg):
+            ShikraRDDataModule(str(tmp_path / "x" / "rd.jsonl"), synthetic=bad).prepare_data()

@@ -194,7 +194,7 @@ class ShikraRDDataModule(_ClipDataModule):
             raise FileNotFoundError(f"{self.data_file} does not exist (set `synthetic` to write a synthetic RD set)")
         with file_lock(self.data_file.parent / f".{self.data_file.name}.lock"):
             if not self.data_file.is_file():
-                write_synthetic_rd(self.data_file, self.image_root, **self.synthetic)
+                write_synthetic_rd(self.data_file, self.image_root, **_int_settings(self.synthetic, ("samples", "seed")))
 
     def setup(self, stage: str | None = None) -> None:
         if not self.data_file.is_file():
@@ -219,6 +219,22 @@ class ShikraRDDataModule(_ClipDataModule):
 
 COLOR_NAMES = {"red": (40, 40, 220), "blue": (200, 80, 30), "green": (50, 170, 50), "yellow": (40, 210, 230)}
 SHAPES = ("box", "circle")
+
+
+def _int_settings(settings: dict, keys: tuple[str, ...], where: str = "data.init_args.synthetic") -> dict:
+    """Integer settings, also when the command line gives them as strings; other keys are errors."""
+    unknown = sorted(set(settings) - set(keys))
+    if unknown:
+        raise ValueError(f"{where}: unknown setting(s) {', '.join(unknown)}; expected {', '.join(keys)}")
+    out = {}
+    for k, v in settings.items():
+        try:
+            if isinstance(v, bool) or (isinstance(v, float) and not v.is_integer()):
+                raise ValueError
+            out[k] = int(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}.{k}: expected int, got {v!r}") from None
+    return out
 
 
 def write_synthetic_rd(path: str | Path, image_root: str | Path | None = None, samples: int = 20, seed: int = 0) -> Path:
