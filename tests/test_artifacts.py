@@ -172,13 +172,9 @@ def test_answer_only_loss_targets_the_answer_and_its_eos(mini_artifacts):
 
 
 def test_stage0_reading_benchmark_scores_text_visual_and_empty_slots(mini_artifacts, tmp_path):
-    import importlib.util
-    from pathlib import Path
+    from run_helpers import benchmark
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "stage0_reading.py"
-    spec = importlib.util.spec_from_file_location("stage0_reading", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = benchmark("stage0_reading")
     out = tmp_path / "reading.json"
     assert mod.main(["--artifacts", str(mini_artifacts[0]), "--clips", "3", "--render", "128x80", "--json", str(out)]) == 0
     res = json.loads(out.read_text())

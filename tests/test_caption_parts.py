@@ -73,14 +73,11 @@ def test_summarize_and_empty_references():
 
 
 def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsys):
-    import importlib.util
     import json
-    from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location(
-        "caption_accuracy", Path(__file__).parents[1] / "benchmarks" / "caption_accuracy.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    from run_helpers import benchmark
+
+    bench = benchmark("caption_accuracy")
     rolisp = tmp_path / "data" / "rolisp"
     rolisp.mkdir(parents=True)
     (rolisp / "test.json").write_text(json.dumps({"annotations": [

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import cv2
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from run_helpers import fit_smoke
 
 
 @pytest.mark.slow
@@ -17,11 +16,7 @@ def test_predict_on_a_clip_folder_and_a_video_file(tmp_path, monkeypatch, capsys
     from hilmd.cli import build_cli
     from hilmd.predict import discover_clips
 
-    monkeypatch.chdir(ROOT)
-    data, run = tmp_path / "data", tmp_path / "fit"
-    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-               "--config", "configs/scale/smoke.yaml", f"--run_dir={run}", f"--data.init_args.drama_root={data}",
-               "--trainer.max_steps=1", "--wandb.mode=disabled"])
+    data, run = fit_smoke(tmp_path, monkeypatch, steps=1)
     ckpt = run / "checkpoints" / "final.ckpt"
     # a DRAMA-layout clip folder (keyframe + movie.gif) and the same clip as a bare video file
     src = next((data / "combined").rglob("movie.gif")).parent

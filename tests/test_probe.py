@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 import torch
+from run_helpers import benchmark, fit_smoke
 
 from hilmd.evaluation.parts import caption_part
 from hilmd.evaluation.probe import clip_labels, linear_probe
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_linear_probe_reads_linearly_separable_classes_and_not_noise():
@@ -64,16 +62,8 @@ def test_clip_labels_are_the_scenario_or_the_scored_part_of_the_reference(tmp_pa
 
 @pytest.mark.slow
 def test_readout_probe_on_a_trained_smoke_run(tmp_path, monkeypatch, capsys):
-    from hilmd.cli import build_cli
-
-    monkeypatch.chdir(ROOT)
-    data, run = tmp_path / "data", tmp_path / "fit"
-    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-               "--config", "configs/scale/smoke.yaml", f"--run_dir={run}", f"--data.init_args.drama_root={data}",
-               "--trainer.max_steps=2", "--wandb.mode=disabled"])
-    spec = importlib.util.spec_from_file_location("readout_probe", ROOT / "benchmarks" / "readout_probe.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    data, run = fit_smoke(tmp_path, monkeypatch, steps=2)
+    mod = benchmark("readout_probe")
     r = mod.readings(run, "suggestion", steps=10, seed=0, captions=True)
     assert set(r) == {"tokens", "state", "captions", "majority"}
     val = json.loads(next((data / "rolisp").glob("val.json")).read_text())["annotations"]

@@ -1,0 +1,29 @@
+"""Shared by the tests that run the CLI end to end or import a benchmark script."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def benchmark(name: str) -> ModuleType:
+    """``benchmarks/<name>.py`` as a module (the scripts are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def fit_smoke(tmp_path: Path, monkeypatch, steps: int = 1) -> tuple[Path, Path]:
+    """A smoke-scale fit of ``steps`` steps (W&B off) -> (its benchmark root, its run directory)."""
+    from hilmd.cli import build_cli
+
+    monkeypatch.chdir(ROOT)
+    data, run = tmp_path / "data", tmp_path / "fit"
+    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
+               "--config", "configs/scale/smoke.yaml", f"--run_dir={run}", f"--data.init_args.drama_root={data}",
+               f"--trainer.max_steps={steps}", "--wandb.mode=disabled"])
+    return data, run
