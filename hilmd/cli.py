@@ -257,11 +257,18 @@ def load_run(run: str | Path, checkpoint: str = "final.ckpt", overrides: list[st
     config = yaml.safe_load((run / "config.yaml").read_text())
     for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit"):
         config.pop(key, None)
-    with tempfile.TemporaryDirectory() as scratch:
-        cfg = Path(scratch) / "config.yaml"
-        cfg.write_text(yaml.safe_dump(config))
-        cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled",
-                         *(overrides or [])], run=False)
+    before = os.environ.get(RUN_DIR_ENV)
+    try:
+        with tempfile.TemporaryDirectory() as scratch:
+            cfg = Path(scratch) / "config.yaml"
+            cfg.write_text(yaml.safe_dump(config))
+            cli = build_cli(["--config", str(cfg), f"--run_dir={Path(scratch) / 'run'}", "--wandb.mode=disabled",
+                             *(overrides or [])], run=False)
+    finally:   # the CLI exports its (scratch) run directory for DDP children; a later run must not inherit it
+        if before is None:
+            os.environ.pop(RUN_DIR_ENV, None)
+        else:
+            os.environ[RUN_DIR_ENV] = before
     model, dm = cli.model, cli.datamodule
     state = torch.load(run / "checkpoints" / checkpoint, map_location="cpu", weights_only=False)["state_dict"]
     model.load_state_dict(state)

@@ -80,3 +80,19 @@ def test_readout_probe_on_a_trained_smoke_run(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert f"{run.name}: tokens" in out and "| row (suggestion, val) | seeds | tokens | state | captions |" in out
     assert f"| {run.name} | 1 | {r['tokens']:.1f} ± 0.0 |" in out       # the same probe, rerun: same numbers
+
+
+@pytest.mark.slow
+def test_load_run_gives_the_trained_weights_and_leaves_no_run_directory_behind(tmp_path, monkeypatch):
+    import os
+
+    from hilmd.cli import RUN_DIR_ENV, load_run
+
+    _, run = fit_smoke(tmp_path, monkeypatch, steps=1)
+    monkeypatch.delenv(RUN_DIR_ENV, raising=False)
+    model, dm = load_run(run)
+    saved = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+    state = model.state_dict()
+    assert saved and all(torch.equal(state[k], v) for k, v in saved.items())
+    assert not model.training and dm.text_processor is model.text_processor
+    assert RUN_DIR_ENV not in os.environ            # the scratch run directory is not exported to later runs
