@@ -223,18 +223,12 @@ SHAPES = ("box", "circle")
 
 def _int_settings(settings: dict, keys: tuple[str, ...], where: str = "data.init_args.synthetic") -> dict:
     """Integer settings, also when the command line gives them as strings; other keys are errors."""
+    from hilmd.data.synthetic import setting_value
+
     unknown = sorted(set(settings) - set(keys))
     if unknown:
         raise ValueError(f"{where}: unknown setting(s) {', '.join(unknown)}; expected {', '.join(keys)}")
-    out = {}
-    for k, v in settings.items():
-        try:
-            if isinstance(v, bool) or (isinstance(v, float) and not v.is_integer()):
-                raise ValueError
-            out[k] = int(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{where}.{k}: expected int, got {v!r}") from None
-    return out
+    return {k: setting_value(v, int, f"{where}.{k}") for k, v in settings.items()}
 
 
 def write_synthetic_rd(path: str | Path, image_root: str | Path | None = None, samples: int = 20, seed: int = 0) -> Path:

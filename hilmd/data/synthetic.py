@@ -691,18 +691,21 @@ class GenConfig:
         if unknown:
             raise ValueError(f"{where}: unknown setting(s) {', '.join(unknown)}; the generator's settings are "
                              f"{', '.join(fields)}")
-        values = {}
-        for key, value in settings.items():
-            kind = {"int": int, "float": float, "str": str}[fields[key]]
-            try:
-                if isinstance(value, bool) or (kind is int and isinstance(value, float) and not value.is_integer()):
-                    raise ValueError
-                values[key] = kind(value) if kind is not str else value
-                if kind is str and not isinstance(value, str):
-                    raise ValueError
-            except (TypeError, ValueError):
-                raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}") from None
-        return cls(**values)
+        kinds = {"int": int, "float": float, "str": str}
+        return cls(**{k: setting_value(v, kinds[fields[k]], f"{where}.{k}") for k, v in settings.items()})
+
+
+def setting_value(value, kind: type, name: str):
+    """``value`` as ``kind`` (int, float or str); numbers given as strings (the command line's
+    ``--key=4000``) are converted, anything else of the wrong type is an error naming ``name``."""
+    wrong = (isinstance(value, bool) or (kind is str and not isinstance(value, str))
+             or (kind is int and isinstance(value, float) and not value.is_integer()))
+    if not wrong:
+        try:
+            return kind(value)
+        except (TypeError, ValueError):
+            pass
+    raise ValueError(f"{name}: expected {kind.__name__}, got {value!r}")
 
 
 def make_clip(cfg: GenConfig, i: int):
