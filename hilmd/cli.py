@@ -155,7 +155,8 @@ class HiLMDCLI(LightningCLI):
             return None
         import torch
 
-        saved = torch.load(ckpt_path, weights_only=True, map_location="cpu").get("hyper_parameters", {})
+        # only the hyperparameters are read: mapped, the weights and optimizer states stay on disk
+        saved = torch.load(ckpt_path, weights_only=True, map_location="cpu", mmap=True).get("hyper_parameters", {})
         saved = {k: v for k, v in saved.items() if not k.startswith("_")}
         given = model.get("init_args")
         given = given.as_dict() if hasattr(given, "as_dict") else dict(given or {})
