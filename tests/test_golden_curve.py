@@ -19,9 +19,9 @@ import csv
 from pathlib import Path
 
 import pytest
+from run_helpers import fit, fit_smoke
 from stage0_helpers import MINI
 
-ROOT = Path(__file__).resolve().parents[1]
 # seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/smoke.yaml, 8 steps
 GOLDEN = [9.509326934814453, 9.553762435913086, 9.502525329589844, 9.370304107666016,
           9.390162467956543, 9.424240112304688, 9.54344654083252, 9.464999198913574]
@@ -44,34 +44,21 @@ def _check(losses: list[float], golden: list[float]) -> None:
 
 @pytest.mark.slow
 def test_smoke_loss_curve_stays_in_its_band(tmp_path, monkeypatch):
-    from hilmd.cli import build_cli
-
-    monkeypatch.chdir(ROOT)
-    run = tmp_path / "run"
-    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-               "--config", "configs/scale/smoke.yaml", f"--run_dir={run}",
-               f"--data.init_args.drama_root={tmp_path / 'data'}", f"--trainer.max_steps={len(GOLDEN)}",
-               "--wandb.mode=disabled"])
+    _, run = fit_smoke(tmp_path, monkeypatch, steps=len(GOLDEN))
     _check(_losses(run), GOLDEN)
 
 
 @pytest.mark.slow
 def test_tiny_loss_curve_stays_in_its_band(tmp_path, monkeypatch):
     from hilmd.artifacts import Stage0Recipe, build
-    from hilmd.cli import build_cli
 
-    monkeypatch.chdir(ROOT)
     art = tmp_path / "stage0"
     build(art, Stage0Recipe(**{**MINI, "clip_vision": {**MINI["clip_vision"], "num_hidden_layers": 4}}), progress=False)
-    run = tmp_path / "run"
-    build_cli(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-               "--config", "configs/scale/tiny.yaml", f"--run_dir={run}",
-               f"--data.init_args.drama_root={tmp_path / 'data'}",
-               '--data.init_args.synthetic={"clips": 24, "seed": 0, "width": 512, "height": 320, "frames": 6}',
-               "--data.init_args.num_workers=0",
-               f"--model.init_args.vision.pretrained={art / 'clip_vision'}",
-               f"--model.init_args.projection.pretrained={art / 'projection'}",
-               f"--model.init_args.llm.pretrained={art / 'llm'}",
-               f"--trainer.max_steps={len(GOLDEN_TINY)}", "--trainer.log_every_n_steps=1",
-               "--trainer.enable_progress_bar=false", "--wandb.mode=disabled"])
+    _, run = fit(tmp_path, monkeypatch, steps=len(GOLDEN_TINY), scale="tiny", extra=(
+        '--data.init_args.synthetic={"clips": 24, "seed": 0, "width": 512, "height": 320, "frames": 6}',
+        "--data.init_args.num_workers=0",
+        f"--model.init_args.vision.pretrained={art / 'clip_vision'}",
+        f"--model.init_args.projection.pretrained={art / 'projection'}",
+        f"--model.init_args.llm.pretrained={art / 'llm'}",
+        "--trainer.log_every_n_steps=1", "--trainer.enable_progress_bar=false"))
     _check(_losses(run), GOLDEN_TINY)
