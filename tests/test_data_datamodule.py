@@ -181,3 +181,20 @@ def test_shuffle_seed_follows_the_run_seed_unless_set(root, monkeypatch):
     monkeypatch.setenv("PL_GLOBAL_SEED", "4")
     c = order(_dm(root))
     assert a == b and a != c and sorted(a) == sorted(c)
+
+
+def test_eval_batch_size_sets_the_eval_loaders_only(root):
+    dm = _dm(root, batch_size=2, eval_batch_size=5)
+    dm.setup("fit")
+    dm.setup("test")
+    assert dm.train_dataloader().batch_size == 2
+    assert dm.val_dataloader().batch_size == 5 and dm.test_dataloader().batch_size == 5
+    n = len(dm.datasets["train"])
+    assert n > 5
+    dm.datasets["test"] = dm.datasets["train"]   # a split larger than one eval batch
+    assert [len(b["id"]) for b in dm.test_dataloader()] == [5] * (n // 5) + ([n % 5] if n % 5 else [])
+    same = _dm(root, batch_size=3)
+    assert same.eval_batch_size is None and (same.setup("test"), same.test_dataloader())[1].batch_size == 3
+    for bad in (0, -2):
+        with pytest.raises(ValueError, match="eval_batch_size"):
+            _dm(root, eval_batch_size=bad)

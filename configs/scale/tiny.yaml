@@ -50,13 +50,14 @@ data:
     video_size: 64
     num_frames: 5
     hr_size: 192
-    batch_size: 16
+    batch_size: 8         # 300 steps of 8 = 2,400 samples: the video model's run fits in 3 min here
+    eval_batch_size: 32   # test generation in fewer calls (same captions and boxes as batch 8)
     num_workers: 1
     cache_frames: true  # decoded frames kept in memory after the first epoch (~120 MB)
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 250
+  max_steps: 300
   num_sanity_val_steps: 0
   check_val_every_n_epoch: 1000
   log_every_n_steps: 10

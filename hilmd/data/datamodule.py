@@ -143,9 +143,14 @@ class _ClipDataModule(L.LightningDataModule):
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
                  prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
-                 cache_frames: bool = False):
+                 cache_frames: bool = False, eval_batch_size: int | None = None):
         super().__init__()
         self.cache_frames = bool(cache_frames)
+        if eval_batch_size is not None and int(eval_batch_size) < 1:
+            raise ValueError(f"eval_batch_size must be a positive integer or null, got {eval_batch_size!r}")
+        # validation / test / predict batches; null: batch_size. Generation is token by token, so a
+        # larger eval batch runs it in fewer, better-filled calls (no gradients are kept).
+        self.eval_batch_size = int(eval_batch_size) if eval_batch_size is not None else None
         if on_bad_sample not in ("error", "skip"):
             raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
         self.loader = ClipLoader(video_size, num_frames, hr_size, hr_frame, num_hr_frames)
@@ -213,7 +218,8 @@ class _ClipDataModule(L.LightningDataModule):
         g = torch.Generator()
         g.manual_seed(self.shuffle_seed())
         return DataLoader(
-            self.datasets[split], batch_size=self.batch_size, shuffle=train and self.shuffle, generator=g,
+            self.datasets[split], batch_size=self.batch_size if train else (self.eval_batch_size or self.batch_size),
+            shuffle=train and self.shuffle, generator=g,
             num_workers=self.num_workers, collate_fn=Collate(self.text_processor, self._runtime_skips),
             persistent_workers=self.num_workers > 0, pin_memory=self.pin_memory,
             worker_init_fn=_worker_init if self.num_workers > 0 else None, drop_last=False,
@@ -306,6 +312,7 @@ class DramaRolispDataModule(_ClipDataModule):
         video_size, num_frames, hr_size, hr_frame, num_hr_frames: see ``hilmd.data.frames``.
         on_bad_sample: ``error`` | ``skip``.
         limit_train / limit_val / limit_test: keep the first N samples of a split.
+        eval_batch_size: batch of the val / test / predict loaders (null: ``batch_size``).
         build: options of the builder (``intention_map``, ``suggestion_map``, ``paraphrases``, ``seed``).
     """
 
@@ -314,10 +321,10 @@ class DramaRolispDataModule(_ClipDataModule):
                  num_hr_frames: int = 1, batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
                  prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
-                 build: dict | None = None, cache_frames: bool = False):
+                 build: dict | None = None, cache_frames: bool = False, eval_batch_size: int | None = None):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
                          on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory,
-                         cache_frames=cache_frames)
+                         cache_frames=cache_frames, eval_batch_size=eval_batch_size)
         self.drama_root = _expand(drama_root, "drama_root")
         self.rolisp_dir = _expand(rolisp_dir, "rolisp_dir") if rolisp_dir else self.drama_root / "rolisp"
         self.synthetic = dict(synthetic) if synthetic else None

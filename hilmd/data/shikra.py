@@ -174,9 +174,11 @@ class ShikraRDDataModule(_ClipDataModule):
                  answer_field: str = "cot_with_ans", synthetic: dict | None = None, video_size: int = 224,
                  num_frames: int = 5, hr_size: int = 448, batch_size: int = 8, num_workers: int = 0,
                  on_bad_sample: str = "error", limit_train: int | None = None, limit_val: int | None = None,
-                 limit_test: int | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False):
+                 limit_test: int | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
+                 eval_batch_size: int | None = None):
         super().__init__(video_size, num_frames, hr_size, "last", 1, batch_size, num_workers, on_bad_sample,
-                         limit_train, limit_val, limit_test, None, seed, shuffle, pin_memory)
+                         limit_train, limit_val, limit_test, None, seed, shuffle, pin_memory,
+                         eval_batch_size=eval_batch_size)
         if answer_field not in ("cot_with_ans", "answer"):
             raise ValueError(f"answer_field must be cot_with_ans or answer, got {answer_field!r}")
         if abs(sum(split) - 1.0) > 1e-6:

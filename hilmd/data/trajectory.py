@@ -93,10 +93,10 @@ class TrajectoryQADataModule(_ClipDataModule):
                  batch_size: int = 8, num_workers: int = 0, on_bad_sample: str = "error",
                  limit_train: int | None = None, limit_val: int | None = None, limit_test: int | None = None,
                  prompt: str | None = QUESTION, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
-                 cache_frames: bool = False):
+                 cache_frames: bool = False, eval_batch_size: int | None = None):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
                          on_bad_sample, limit_train, limit_val, limit_test, prompt, seed, shuffle, pin_memory,
-                         cache_frames=cache_frames)
+                         cache_frames=cache_frames, eval_batch_size=eval_batch_size)
         if drama_root is None and traj_dir is None:
             raise ValueError("TrajectoryQADataModule needs traj_dir, or drama_root with the synthetic generator's data")
         self.drama_root = _expand(drama_root, "drama_root") if drama_root else None
