@@ -25,6 +25,14 @@ rows:
   - label: Ours (video, ST-Adapters)
     cell: {config: sweeps/rows/trends/video.yaml}
     paper: {bleu4: 58.3, cider: 278.5, miou: 59.6, iou_s: 32.4}
+# The issue's trend check (issue 7): each claim is "better > worse" on each metric, shown when the
+# gap is larger than the spread over seeds. Metrics as the paper reports each finding.
+findings:
+  - {claim: "HRS encoder on > off", better: "Ours (w/o ST)", worse: "w/o HRES", metrics: [miou, iou_s]}
+  - {claim: "query-aware detector > boxes written as numbers", better: "Ours (w/o ST)", worse: "LLM numeric boxes", metrics: [miou]}
+  - {claim: "HR frame last > first", better: "Ours (w/o ST)", worse: "HR frame first", metrics: [miou]}
+  - {claim: "video with ST-Adapters > image only", better: "Ours (video, ST-Adapters)", worse: "Ours (w/o ST)", metrics: [bleu4, cider]}
+  - {claim: "alpha gate on > off", better: "Ours (w/o ST)", worse: "w/o alpha", metrics: [bleu4, miou]}
 notes:
   - "Ours (w/o ST): tab:eachmodule (a) / tab:sota 'Ours w/o ST'; IoU_S from tab:multiscale's full row."
   - "w/o HRES: tab:eachmodule (b). LLM numeric: tab:qdh 'LLM'. HR frame first: tab:frame 'first'. w/o alpha: tab:alpha 'w/o'."

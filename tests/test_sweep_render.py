@@ -147,3 +147,38 @@ def test_every_sweep_has_a_make_target():
         assert f"\n{target}: install ## " in mk, target
     for target in ("tables", "tune", "tune-workers"):
         assert f"\n{target}: install ## " in mk, target
+
+
+def test_findings_gap_against_the_spread():
+    sweep = load_sweep(ROOT / "sweeps" / "trends.yaml")
+    runs = lambda *vals: [{"miou": v, "bleu4": 50.0 + v / 10, "iou_s": 0.1} for v in vals]  # noqa: E731
+    results = {"Ours (w/o ST)": runs(10.0, 12.0, 11.0), "w/o HRES": runs(7.0, 8.0, 7.5),
+               "HR frame first": runs(10.0, 11.5, 9.0), "w/o alpha": runs(12.0, 13.0, 11.0),
+               "LLM numeric boxes": runs(5.0)}
+    table = build_table(sweep, results, "tiny")
+    got = {(f["claim"], f["metric"]): f for f in table["findings"]}
+    hrs = got[("HRS encoder on > off", "miou")]
+    # 11 ± 1 against 7.5 ± 0.5: gap 3.5, spread 1
+    assert hrs["gap"] == pytest.approx(3.5) and hrs["spread"] == pytest.approx(1.0) and hrs["verdict"] == "shown"
+    assert got[("HRS encoder on > off", "iou_s")]["verdict"] == "not shown (reversed)"   # gap 0
+    first = got[("HR frame last > first", "miou")]   # 11 ± 1 against 10.17 ± 1.26
+    assert first["gap"] == pytest.approx(11 - 30.5 / 3) and first["verdict"] == "the paper's direction, within the spread"
+    assert got[("alpha gate on > off", "miou")]["verdict"] == "not shown (reversed)"
+    assert got[("query-aware detector > boxes written as numbers", "miou")]["verdict"] == "needs 2+ seeds a side"
+    assert got[("video with ST-Adapters > image only", "bleu4")]["verdict"] == "not run yet"
+    from hilmd.sweeps.render import to_markdown
+    md = to_markdown(table)
+    assert "| HRS encoder on > off | miou | Ours (w/o ST), w/o HRES | 11.0 ± 1.0 vs 7.5 ± 0.5 | 3.5 | 1.0 | shown |" in md
+
+
+def test_findings_must_name_rows_of_the_table(tmp_path):
+    import shutil
+
+    from hilmd.sweeps.spec import SweepError
+
+    for name in ("trends.yaml", "trends.paper.yaml"):
+        shutil.copy(ROOT / "sweeps" / name, tmp_path / name)
+    paper = tmp_path / "trends.paper.yaml"
+    paper.write_text(paper.read_text().replace('worse: "w/o HRES"', 'worse: "w/o HRS"'))
+    with pytest.raises(SweepError, match=r"finding 1 .*\['w/o HRS'\] are not rows"):
+        load_sweep(tmp_path / "trends.yaml", root=ROOT)

@@ -1,4 +1,5 @@
-"""The table beside the paper's: ``table.md``, ``table.csv``, ``table.png`` and ``ordering.json``.
+"""The table beside the paper's: ``table.md``, ``table.csv``, ``table.png``, ``ordering.json`` (and
+``findings.json`` where the paper file lists findings).
 
 One line per paper row (in the paper's order; grid points that are no paper row follow), our metric
 (mean ± std over seeds) beside the paper's for every column of the paper's table, the scale and the
@@ -132,6 +133,7 @@ def build_table(
     return {
         "sweep": sweep.name,
         "table": sweep.paper.get("table"),
+        "findings": check_findings(sweep.paper.get("findings") or [], results),
         "caption": sweep.paper.get("caption"),
         "scale": scale,
         "size_bins": size_bins,
@@ -141,6 +143,36 @@ def build_table(
         "notes": list(sweep.paper.get("notes") or []),
         "failures": failures,
     }
+
+
+def check_findings(findings: list[dict], results: dict[str, list[dict]]) -> list[dict]:
+    """The paper's claims as row pairs (paper file ``findings``: ``claim``, ``better``, ``worse``,
+    ``metrics``): per metric, each side's mean ± std over its seeds, the gap mean(better) -
+    mean(worse), the spread (the larger of the two stds) and a verdict. A claim is *shown* when the
+    gap is positive and larger than the spread, with at least two seeds on each side."""
+    out = []
+    for f in findings:
+        for key in f["metrics"]:
+            sides = {}
+            for side in ("better", "worse"):
+                vals = [v for v in (our_value(m, key) for m in results.get(f[side], [])) if v is not None]
+                mean, std = mean_std(vals)
+                sides[side] = {"label": f[side], "seeds": len(vals), "mean": mean, "std": std}
+            b, w = sides["better"], sides["worse"]
+            gap = spread = None
+            if b["mean"] is None or w["mean"] is None:
+                verdict = "not run yet"
+            else:
+                gap = b["mean"] - w["mean"]
+                if min(b["seeds"], w["seeds"]) < 2:
+                    verdict = "needs 2+ seeds a side"
+                else:
+                    spread = max(b["std"], w["std"])
+                    verdict = ("shown" if gap > spread else
+                               "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)")
+            out.append({"claim": f["claim"], "metric": key, "better": b, "worse": w, "gap": gap,
+                        "spread": spread, "verdict": verdict})
+    return out
 
 
 def render(
@@ -158,6 +190,8 @@ def render(
     (out_dir / "table.md").write_text(to_markdown(table))
     write_csv(table, out_dir / "table.csv")
     (out_dir / "ordering.json").write_text(json.dumps(table["ordering"], indent=2) + "\n")
+    if table["findings"]:
+        (out_dir / "findings.json").write_text(json.dumps(table["findings"], indent=2) + "\n")
     try:
         plot(table, out_dir / "table.png", sweep.paper.get("plot"))
     except Exception as err:  # a chart must not lose the table
@@ -215,6 +249,17 @@ def to_markdown(table: dict) -> str:
     for o in table["ordering"]:
         tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
         lines.append(f"| {o['header']} | {o['n']} | {tau} | {o['verdict']} |")
+    if table.get("findings"):
+        lines += ["", "The paper's findings, row against row (shown: the gap is larger than the spread, the "
+                  "larger of the two rows' stds over seeds):", "",
+                  "| finding | metric | rows (better, worse) | ours | gap | spread | verdict |", "|---|---|---|---|---|---|---|"]
+        decimals = {c["key"]: int(c.get("decimals", 1)) for c in cols}
+        for f in table["findings"]:
+            d = decimals.get(f["metric"], 1)
+            b, w = f["better"], f["worse"]
+            ours = " vs ".join(_fmt(x["mean"], d) + ("" if x["std"] is None else f" ± {x['std']:.{d}f}") for x in (b, w))
+            lines.append(f"| {f['claim']} | {f['metric']} | {b['label']}, {w['label']} | {ours} | "
+                         f"{_fmt(f['gap'], d)} | {_fmt(f['spread'], d)} | {f['verdict']} |")
     if table["notes"]:
         lines += ["", "Notes:", ""] + [f"- {n}" for n in table["notes"]]
     if table.get("failures"):

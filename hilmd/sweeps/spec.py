@@ -360,6 +360,15 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         )
         for r in paper.get("rows", [])
     ]
+    labels = {r.label for r in rows}
+    for i, f in enumerate(paper.get("findings") or []):
+        missing = [k for k in ("claim", "better", "worse", "metrics") if k not in f]
+        unknown = [f[k] for k in ("better", "worse") if k in f and f[k] not in labels]
+        if missing or unknown or not isinstance(f.get("metrics"), list):
+            raise SweepError(f"{paper_path}: finding {i + 1} ({f.get('claim', '?')!r}): "
+                             + (f"missing {missing}; " if missing else "")
+                             + (f"rows {unknown} are not rows of the table; " if unknown else "")
+                             + "expected claim, better, worse (row labels) and metrics (a list)")
     base_configs, flags = parse_command(config["command"])
     return Sweep(name, path, root, config, paper, rows, base_configs, flags, scale_suffix(config["command"]))
 
