@@ -160,10 +160,10 @@ def test_findings_gap_against_the_spread():
     hrs = got[("HRS encoder on > off", "miou")]
     # 11 ± 1 against 7.5 ± 0.5: gap 3.5, spread 1
     assert hrs["gap"] == pytest.approx(3.5) and hrs["spread"] == pytest.approx(1.0) and hrs["verdict"] == "shown"
-    assert got[("HRS encoder on > off", "iou_s")]["verdict"] == "not shown (reversed)"   # gap 0
+    assert got[("HRS encoder on > off", "iou_s")]["verdict"] == "not shown (no gap)"   # gap 0
     first = got[("HR frame last > first", "miou")]   # 11 ± 1 against 10.17 ± 1.26
     assert first["gap"] == pytest.approx(11 - 30.5 / 3) and first["verdict"] == "the paper's direction, within the spread"
-    assert got[("alpha gate on > off", "miou")]["verdict"] == "not shown (reversed)"
+    assert got[("alpha gate on > off", "miou")]["verdict"] == "not shown (reversed)"   # 11 against 12
     assert got[("query-aware detector > boxes written as numbers", "miou")]["verdict"] == "needs 2+ seeds a side"
     assert got[("video with ST-Adapters > image only", "bleu4")]["verdict"] == "not run yet"
     from hilmd.sweeps.render import to_markdown

@@ -42,7 +42,10 @@ def _num(v: Any) -> float | None:
 
 
 def _fmt(v: float | None, decimals: int) -> str:
-    return "–" if v is None else f"{v:.{decimals}f}"
+    if v is None:
+        return "–"
+    text = f"{v:.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text   # no "-0.0"
 
 
 def build_table(
@@ -133,7 +136,8 @@ def build_table(
     return {
         "sweep": sweep.name,
         "table": sweep.paper.get("table"),
-        "findings": check_findings(sweep.paper.get("findings") or [], results),
+        "findings": check_findings(sweep.paper.get("findings") or [], results,
+                                   {c["key"]: int(c.get("decimals", 1)) for c in columns}),
         "caption": sweep.paper.get("caption"),
         "scale": scale,
         "size_bins": size_bins,
@@ -145,11 +149,14 @@ def build_table(
     }
 
 
-def check_findings(findings: list[dict], results: dict[str, list[dict]]) -> list[dict]:
+def check_findings(findings: list[dict], results: dict[str, list[dict]], decimals: dict[str, int] | None = None
+                   ) -> list[dict]:
     """The paper's claims as row pairs (paper file ``findings``: ``claim``, ``better``, ``worse``,
     ``metrics``): per metric, each side's mean ± std over its seeds, the gap mean(better) -
     mean(worse), the spread (the larger of the two stds) and a verdict. A claim is *shown* when the
-    gap is positive and larger than the spread, with at least two seeds on each side."""
+    gap is positive and larger than the spread, with at least two seeds on each side; a gap that
+    rounds to 0 at the column's ``decimals`` is "no gap"."""
+    decimals = decimals or {}
     out = []
     for f in findings:
         for key in f["metrics"]:
@@ -168,8 +175,12 @@ def check_findings(findings: list[dict], results: dict[str, list[dict]]) -> list
                     verdict = "needs 2+ seeds a side"
                 else:
                     spread = max(b["std"], w["std"])
-                    verdict = ("shown" if gap > spread else
-                               "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)")
+                    if abs(gap) < 0.5 * 10 ** -decimals.get(key, 1):
+                        verdict = "not shown (no gap)"
+                    elif gap > spread:
+                        verdict = "shown"
+                    else:
+                        verdict = "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)"
             out.append({"claim": f["claim"], "metric": key, "better": b, "worse": w, "gap": gap,
                         "spread": spread, "verdict": verdict})
     return out
