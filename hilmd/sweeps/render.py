@@ -152,7 +152,7 @@ def build_table(
 def check_findings(findings: list[dict], results: dict[str, list[dict]], decimals: dict[str, int] | None = None
                    ) -> list[dict]:
     """The paper's claims as row pairs (paper file ``findings``: ``claim``, ``better``, ``worse``,
-    ``metrics``): per metric, each side's mean ± std over its seeds, the gap mean(better) -
+    ``metrics``, each higher-is-better): per metric, each side's mean ± std over its seeds, the gap mean(better) -
     mean(worse), the spread (the larger of the two stds) and a verdict. A claim is *shown* when the
     gap is positive and larger than the spread, with at least two seeds on each side; a gap that
     rounds to 0 at the column's ``decimals`` is "no gap"."""
