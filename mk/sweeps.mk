@@ -115,7 +115,7 @@ tune-workers: install ## WORKERS local tune processes sharing one study (journal
 	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status
 
 .PHONY: table-trends
-table-trends: install ## the paper's findings side by side (HRS, detector, HR frame, alpha, video); use SEEDS=3
+table-trends: install ## the paper's findings side by side (HRS, detector, HR frame, alpha, video); docs/results.md uses SEEDS=5
 	$(call hilmd_sweep,trends)
 
 .PHONY: report

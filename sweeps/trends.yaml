@@ -1,7 +1,7 @@
 # The paper's five qualitative findings side by side, for the tiny scale's trend check (issue 7):
 # each row changes one thing against HiLM-D as the ablations run it (MiniGPT-4 without ST-Adapters).
 # Not a table of the paper: each row's paper numbers come from the table that varies that axis
-# (trends.paper.yaml says which). `make table-trends SEEDS=3`.
+# (trends.paper.yaml says which). `make table-trends SEEDS=5` (docs/results.md).
 name: trends
 description: "HiLM-D findings at the tiny scale: HRS encoder, detector type, HR frame, alpha gate, video"
 method: grid
