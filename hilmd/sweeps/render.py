@@ -48,6 +48,11 @@ def _fmt(v: float | None, decimals: int) -> str:
     return text[1:] if text.startswith("-") and float(text) == 0 else text   # no "-0.0"
 
 
+def _fmt_mean_std(mean: float | None, std: float | None, decimals: int) -> str:
+    """``mean ± std`` (just the mean for one seed), as every table here prints ours."""
+    return _fmt(mean, decimals) + ("" if std is None else f" ± {std:.{decimals}f}")
+
+
 def build_table(
     sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None
 ) -> dict:
@@ -181,8 +186,8 @@ def check_findings(findings: list[dict], results: dict[str, list[dict]], decimal
                         verdict = "shown"
                     else:
                         verdict = "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)"
-            out.append({"claim": f["claim"], "metric": key, "better": b, "worse": w, "gap": gap,
-                        "spread": spread, "verdict": verdict})
+            out.append({"claim": f["claim"], "metric": key, "decimals": decimals.get(key, 1), "better": b,
+                        "worse": w, "gap": gap, "spread": spread, "verdict": verdict})
     return out
 
 
@@ -244,10 +249,7 @@ def to_markdown(table: dict) -> str:
             cells.append(
                 _fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper))
             )
-            ours = _fmt(v["ours"], d)
-            if v["std"] is not None:
-                ours += f" ± {v['std']:.{d}f}"
-            cells.append(ours)
+            cells.append(_fmt_mean_std(v["ours"], v["std"], d))
         cells += [str(r["seeds"]), r["status"]]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
@@ -264,11 +266,10 @@ def to_markdown(table: dict) -> str:
         lines += ["", "The paper's findings, row against row (shown: the gap is larger than the spread, the "
                   "larger of the two rows' stds over seeds):", "",
                   "| finding | metric | rows (better, worse) | ours | gap | spread | verdict |", "|---|---|---|---|---|---|---|"]
-        decimals = {c["key"]: int(c.get("decimals", 1)) for c in cols}
         for f in table["findings"]:
-            d = decimals.get(f["metric"], 1)
+            d = f["decimals"]
             b, w = f["better"], f["worse"]
-            ours = " vs ".join(_fmt(x["mean"], d) + ("" if x["std"] is None else f" ± {x['std']:.{d}f}") for x in (b, w))
+            ours = " vs ".join(_fmt_mean_std(x["mean"], x["std"], d) for x in (b, w))
             lines.append(f"| {f['claim']} | {f['metric']} | {b['label']}, {w['label']} | {ours} | "
                          f"{_fmt(f['gap'], d)} | {_fmt(f['spread'], d)} | {f['verdict']} |")
     if table["notes"]:
