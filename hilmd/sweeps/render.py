@@ -171,24 +171,25 @@ def check_findings(findings: list[dict], results: dict[str, list[dict]], decimal
                 mean, std = mean_std(vals)
                 sides[side] = {"label": f[side], "seeds": len(vals), "mean": mean, "std": std}
             b, w = sides["better"], sides["worse"]
-            gap = spread = None
-            if b["mean"] is None or w["mean"] is None:
-                verdict = "not run yet"
-            else:
-                gap = b["mean"] - w["mean"]
-                if min(b["seeds"], w["seeds"]) < 2:
-                    verdict = "needs 2+ seeds a side"
-                else:
-                    spread = max(b["std"], w["std"])
-                    if abs(gap) < 0.5 * 10 ** -decimals.get(key, 1):
-                        verdict = "not shown (no gap)"
-                    elif gap > spread:
-                        verdict = "shown"
-                    else:
-                        verdict = "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)"
+            gap, spread, verdict = _verdict(b, w, 0.5 * 10 ** -decimals.get(key, 1))
             out.append({"claim": f["claim"], "metric": key, "decimals": decimals.get(key, 1), "better": b,
                         "worse": w, "gap": gap, "spread": spread, "verdict": verdict})
     return out
+
+
+def _verdict(b: dict, w: dict, no_gap: float) -> tuple[float | None, float | None, str]:
+    """(gap, spread, verdict) of one claim from its two sides' seeds, means and stds."""
+    if b["mean"] is None or w["mean"] is None:
+        return None, None, "not run yet"
+    gap = b["mean"] - w["mean"]
+    if min(b["seeds"], w["seeds"]) < 2:
+        return gap, None, "needs 2+ seeds a side"
+    spread = max(b["std"], w["std"])
+    if abs(gap) < no_gap:
+        return gap, spread, "not shown (no gap)"
+    if gap > spread:
+        return gap, spread, "shown"
+    return gap, spread, "the paper's direction, within the spread" if gap > 0 else "not shown (reversed)"
 
 
 def render(
