@@ -168,7 +168,7 @@ class ProfiledModel(nn.Module):
 
     # which parameters train, as ``HiLMD._param_group`` declares it at paper size (checked by a
     # test): ViT, pretrained Q-Former and LLM frozen (LoRA adapters train); the ST- and P-Adapters,
-    # the HRS encoder, the query tokens, frame embedding and linear projection, and the detector train.
+    # the HRS encoder, the frame embedding and linear projection, and the detector train.
     def set_trainable(self) -> None:
         lora = [p for n, p in self.llm.named_parameters() if "lora_" in n]
         for p in self.parameters():
@@ -185,7 +185,8 @@ class ProfiledModel(nn.Module):
         for m in trainable:
             if m is not None:
                 m.requires_grad_(True)
-        self.projection.qformer.requires_grad_(False)  # pretrained (MiniGPT-4) Q-Former: frozen
+        self.projection.qformer.requires_grad_(False)  # pretrained (MiniGPT-4) Q-Former and its queries: frozen
+        self.projection.query_tokens.requires_grad_(False)
 
     def inputs(self, device="meta", dtype=torch.float32) -> dict:
         s = self.size

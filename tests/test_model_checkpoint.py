@@ -98,5 +98,8 @@ def test_configs_build_through_lightning_cli(base):
         assert s["optim"].lr_mllm == 1e-4 and s["optim"].lr_spatial == 4e-4
     else:
         assert m.spatial_encoder is None and m.detector_source == "visual_tokens"
-        assert (m.vision.st_adapters is not None) == (base == "video_llama")
+        assert m.vision.st_adapters is None          # the bases have no ST-Adapters ...
+        assert m.vision.video == (base == "video_llama")   # ... Video-LLaMA reads every frame apart
+        assert type(m.projection).__name__ == {"video_llama": "VideoQFormerProjection", "minigpt4": "QFormerProjection",
+                                               "blip2": "QFormerProjection", "instructblip": "QFormerProjection"}[base]
         assert m.projection.instruction_aware == (base == "instructblip")

@@ -45,9 +45,17 @@ HRS encoder) L_act is identically 0.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from hilmd.text import BinBoxText, BoxText
+
+from .registry import Registry
 
 
 def cxcywh_to_xyxy(b: torch.Tensor) -> torch.Tensor:
@@ -122,6 +130,7 @@ class QueryAwareDetector(nn.Module):
         self.score_head = MLP(dim, dim, 1, 3, last_bias=False)
         self.uses_query = not learned_query
         self.uses_features = True
+        self.loss_terms = ("loss_act", "loss_box") + (("loss_giou",) if self.giou else ())
 
     def forward(self, h: torch.Tensor, features: list[torch.Tensor],
                 positions: list[torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
@@ -181,6 +190,7 @@ class MLPDetector(nn.Module):
         self.num_scales = 0
         self.uses_query = True
         self.uses_features = False
+        self.loss_terms = ("loss_box",) + (("loss_giou",) if self.giou else ())
 
     def forward(self, h: torch.Tensor, features=None, positions=None) -> dict[str, torch.Tensor]:
         return {"boxes": cxcywh_to_xyxy(torch.sigmoid(self.box_head(h)))[:, None]}
@@ -193,3 +203,66 @@ class MLPDetector(nn.Module):
         if self.giou:
             losses["loss_giou"] = giou_loss(out["boxes"][:, 0], target)
         return losses
+
+
+# =============================================================================================
+# the registry of ``detector.type``
+# =============================================================================================
+class Detector(Protocol):
+    """What ``HiLMD`` may call on a detector head."""
+
+    uses_query: bool                 # reads H, the LLM's hidden state (else a learned query or nothing)
+    uses_features: bool              # cross-attends visual features (I_i, or Z_v)
+    loss_terms: tuple[str, ...]      # the names of its losses; ``Criterion`` weights each by lambda_det
+
+    def __call__(self, h: torch.Tensor, features: list[torch.Tensor] | None,
+                 positions: list[torch.Tensor] | None) -> dict[str, torch.Tensor]: ...
+
+    def predict(self, out: dict[str, torch.Tensor]) -> torch.Tensor: ...        # B x 4 xyxy in [0, 1]
+
+    def loss(self, out: dict[str, torch.Tensor], target: torch.Tensor) -> dict[str, torch.Tensor]: ...
+
+
+@dataclass(frozen=True)
+class DetectorSpec:
+    """One ``detector.type``: a head (``build``), or boxes the LLM writes as text (``box_text``).
+
+    ``build(settings, query_dim, feature_dims, giou)`` gets the DetectorSettings, the LLM width, the
+    widths of the features it may attend (``None`` for a head that attends none) and whether the
+    GIoU term is on. ``trains_added_tokens``: the embedding rows of the tokens added to the LLM's
+    vocabulary train (VisionLLM's ``<bin_k>``).
+    """
+
+    build: Callable[..., nn.Module] | None = None
+    box_text: Callable[[object], BoxText] | None = None
+    uses_features: bool = False
+    trains_added_tokens: bool = False
+
+
+DETECTORS: Registry[DetectorSpec] = Registry("detector.type")
+
+DETECTORS.register("query_aware", DetectorSpec(   # the paper's (Eq. 4-5)
+    build=lambda s, query_dim, dims, giou: QueryAwareDetector(
+        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=False, giou=giou, reference=s.reference),
+    uses_features=True))
+DETECTORS.register("detr", DetectorSpec(          # a learned query in place of H
+    build=lambda s, query_dim, dims, giou: QueryAwareDetector(
+        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=True, giou=giou, reference=s.reference),
+    uses_features=True))
+DETECTORS.register("mlp", DetectorSpec(           # "w/o QDA": the box from H alone
+    build=lambda s, query_dim, dims, giou: MLPDetector(query_dim, s.dim, giou=giou)))
+DETECTORS.register("llm_numeric", DetectorSpec(box_text=lambda s: BoxText()))          # Shikra
+DETECTORS.register("llm_vocab", DetectorSpec(box_text=lambda s: BinBoxText(s.num_bins),  # VisionLLM
+                                             trains_added_tokens=True))
+
+
+def detector_source(source: str, has_hrs: bool) -> str:
+    """What a feature-attending head attends: the HRS scales I_i (``hrs``) or Z_v (``visual_tokens``);
+    ``auto`` takes I when the HRS encoder exists (the bases without one use Z_v, paper §4.2)."""
+    if source == "auto":
+        return "hrs" if has_hrs else "visual_tokens"
+    if source == "hrs" and not has_hrs:
+        raise ValueError("detector.source: hrs needs spatial.enabled: true")
+    if source not in ("hrs", "visual_tokens"):
+        raise ValueError(f"detector.source must be auto | hrs | visual_tokens, got {source!r}")
+    return source

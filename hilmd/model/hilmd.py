@@ -38,20 +38,23 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import asdict, fields, is_dataclass
+from typing import Literal, get_args, get_origin, get_type_hints
 
 import lightning as L
 import torch
 from torch import nn
 
-from hilmd.text import BinBoxText, BoxText, TextProcessor, check_labels
+from hilmd.text import BoxText, TextProcessor, check_labels
 
-from .detector import MLPDetector, QueryAwareDetector
+from .detector import DETECTORS, detector_source
 from .hrs_encoder import HRSEncoder, build_backbone
-from .llm import LanguageModel, build_causal_lm, build_tokenizer
+from .llm import LANGUAGE_MODELS
 from .loss import Criterion
 from .p_adapter import PAdapter, p_adapter_blocks
-from .projection import LinearProjection, QFormerProjection, build_qformer
+from .paths import local_path
+from .projection import PROJECTIONS, ProjectionInputs
 from .settings import (
+    REGISTRY_FIELDS,
     DetectorSettings,
     EvaluationSettings,
     GenerationSettings,
@@ -65,17 +68,7 @@ from .settings import (
 )
 from .vision import TemporalStream, build_vit
 
-DETECTORS = ("query_aware", "detr", "mlp", "llm_numeric", "llm_vocab")
-
-
-def local_path(path: str | None) -> str | None:
-    """Expand ``$VAR`` / ``~`` in a weights path; paper-scale weights come from the environment."""
-    if not path:
-        return None
-    out = os.path.expanduser(os.path.expandvars(path))
-    if "$" in out:
-        raise ValueError(f"weights path {path!r}: environment variable not set (got {out!r})")
-    return out
+__all__ = ["HiLMD", "local_path"]
 
 
 def _as(cls, value):
@@ -94,7 +87,22 @@ def _as(cls, value):
     for f in fields(out):
         if getattr(out, f.name) == "None":
             setattr(out, f.name, None)
+    _check_choices(out)
     return out
+
+
+def _check_choices(settings) -> None:
+    """A setting typed ``Literal[...]`` holds one of its values (the CLI checks too; Python callers not)."""
+    cls = type(settings).__name__
+    group = cls.removesuffix("Settings").lower()
+    for name, hint in get_type_hints(type(settings)).items():
+        registry = REGISTRY_FIELDS.get((cls, name))
+        if registry is not None:
+            registry.get(getattr(settings, name))    # raises with the allowed names
+        elif get_origin(hint) is Literal:
+            value = getattr(settings, name)
+            if value not in get_args(hint):
+                raise ValueError(f"{group}.{name} must be one of {' | '.join(get_args(hint))}, got {value!r}")
 
 
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -131,25 +139,14 @@ class HiLMD(L.LightningModule):
                 optim=optim, generation=generation, prompt=prompt, evaluation=evaluation).items()}})
         self.settings = dict(vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector,
                              loss=loss, optim=optim, generation=generation, prompt=prompt, evaluation=evaluation)
-        if detector.type not in DETECTORS:
-            raise ValueError(f"detector.type must be one of {DETECTORS}, got {detector.type!r}")
-        if detector.token not in ("answer_end", "answer_mean", "prompt_end"):
-            raise ValueError(f"detector.token must be answer_end | answer_mean | prompt_end, got {detector.token!r}")
         self.detector_type = detector.type
+        det_spec = DETECTORS.get(detector.type)
 
-        # -- LLM and tokenizer ------------------------------------------------------------------
-        if llm.kind not in ("causal_lm", "text_decoder"):
-            raise ValueError(f"llm.kind must be causal_lm | text_decoder, got {llm.kind!r}")
-        if llm.kind == "text_decoder" and llm.pretrained:
-            raise ValueError("llm.kind text_decoder is trained from scratch: llm.pretrained must be null")
-        tokenizer = build_tokenizer(local_path(llm.tokenizer) or local_path(llm.pretrained))
-        lm = build_causal_lm(llm.config, local_path(llm.pretrained), vocab_size=len(tokenizer), dtype=llm.dtype)
-        training = "full" if llm.kind == "text_decoder" else llm.training
-        self.llm = LanguageModel(lm, tokenizer, training, llm.lora_r, llm.lora_alpha, llm.lora_dropout,
-                                 llm.lora_target_modules)
-        llm_dim = self.llm.dim
+        # -- LLM and tokenizer (LANGUAGE_MODELS[llm.kind]) ------------------------------------------
+        self.llm = LANGUAGE_MODELS.get(llm.kind)(llm)
+        tokenizer, llm_dim = self.llm.tokenizer, self.llm.dim
 
-        # -- spatial perception stream: HRS encoder + P-Adapters ----------------------------------
+        # -- spatial perception stream: HRS encoder (BACKBONES[spatial.encoder]) + P-Adapters ---------
         self.spatial_encoder: HRSEncoder | None = None
         p_adapters: dict[int, PAdapter] = {}
         vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained))
@@ -162,62 +159,42 @@ class HiLMD(L.LightningModule):
             p_adapters = {b: PAdapter(vit.config.hidden_size, spatial.dim, spatial.num_heads, spatial.alpha_gate)
                           for b in blocks}
 
-        # -- temporal reasoning stream: frozen ViT + ST-Adapters (+ P-Adapters) -------------------
+        # -- temporal reasoning stream: frozen ViT (VISION_TOWERS[vision.kind]) + ST- / P-Adapters ----
         self.vision = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter,
                                      vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
                                      p_adapters, vision.pool_tokens, vision.input_size,
-                                     vision.gradient_checkpointing)
+                                     vision.gradient_checkpointing, vision.video)
 
-        # -- projection ---------------------------------------------------------------------------
-        if projection.type == "linear":
-            if projection.instruction_aware:
-                raise ValueError("projection.instruction_aware needs projection.type: qformer")
-            self.projection = LinearProjection(self.vision.dim, llm_dim, self.vision.num_tokens)
-            if projection.pretrained:
-                self.projection.load_pretrained(local_path(projection.pretrained))
-        elif projection.type == "qformer":
-            qformer = build_qformer(self.vision.dim, projection.config, local_path(projection.pretrained),
-                                    projection.instruction_aware)
-            self.projection = QFormerProjection(qformer, self.vision.dim, llm_dim, projection.num_query_tokens,
-                                                self.vision.num_frames, projection.instruction_aware)
-        else:
-            raise ValueError(f"projection.type must be linear | qformer, got {projection.type!r}")
+        # -- projection (PROJECTIONS[projection.type]) ----------------------------------------------
+        self.projection = PROJECTIONS.get(projection.type)(ProjectionInputs(
+            projection, self.vision.dim, self.vision.num_frames, self.vision.tokens_per_frame, llm_dim,
+            local_path(projection.pretrained), local_path(projection.video_pretrained)))
         self.num_visual_tokens = self.projection.num_tokens
 
         # -- text side: placeholders, answer mask, boxes as text ----------------------------------
-        box_text = {"llm_numeric": BoxText(), "llm_vocab": BinBoxText(detector.num_bins)}.get(detector.type)
+        box_text = det_spec.box_text(detector) if det_spec.box_text is not None else None
         self.text_processor = TextProcessor(tokenizer, self.num_visual_tokens, prompt.text, prompt.template,
                                             box_text, prompt.max_answer_tokens)
         self.llm.extend_vocab(len(tokenizer))
-        if detector.type == "llm_vocab":
-            first_bin = tokenizer.convert_tokens_to_ids("<bin_0>")
-            if first_bin < self.llm.base_vocab:
-                raise ValueError("llm_vocab: the bin tokens fall inside the LLM's base embedding matrix "
-                                 f"(id {first_bin} < {self.llm.base_vocab}); their rows could not train alone")
+        if det_spec.trains_added_tokens and box_text is not None and box_text.extra_tokens():
+            first_new = tokenizer.convert_tokens_to_ids(box_text.extra_tokens()[0])
+            if first_new < self.llm.base_vocab:
+                raise ValueError(f"{detector.type}: the added tokens fall inside the LLM's base embedding matrix "
+                                 f"(id {first_new} < {self.llm.base_vocab}); their rows could not train alone")
         self.llm.apply_training_mode()
 
-        # -- detector -----------------------------------------------------------------------------
+        # -- detector (DETECTORS[detector.type]) ---------------------------------------------------
         self.detector: nn.Module | None = None
         self.detector_source: str | None = None
-        if detector.type in ("query_aware", "detr"):
-            source = detector.source
-            if source == "auto":
-                source = "hrs" if self.spatial_encoder is not None else "visual_tokens"
-            if source == "hrs":
-                if self.spatial_encoder is None:
-                    raise ValueError("detector.source: hrs needs spatial.enabled: true")
-                dims = [spatial.dim] * spatial.num_scales
-            elif source == "visual_tokens":
-                dims = [llm_dim]
-            else:
-                raise ValueError(f"detector.source must be auto | hrs | visual_tokens, got {source!r}")
-            self.detector_source = source
-            self.detector = QueryAwareDetector(llm_dim, dims, detector.dim, detector.num_heads, detector.box_loss,
-                                               learned_query=detector.type == "detr", giou=loss.giou_weight > 0,
-                                               reference=detector.reference)
-        elif detector.type == "mlp":
-            self.detector = MLPDetector(llm_dim, detector.dim, giou=loss.giou_weight > 0)
-        self.criterion = Criterion(loss.lambda_det, loss.mode, loss.giou_weight)
+        giou = loss.giou_weight > 0
+        if det_spec.build is not None:
+            dims = None
+            if det_spec.uses_features:
+                self.detector_source = detector_source(detector.source, self.spatial_encoder is not None)
+                dims = [spatial.dim] * spatial.num_scales if self.detector_source == "hrs" else [llm_dim]
+            self.detector = det_spec.build(detector, llm_dim, dims, giou)
+        terms = self.detector.loss_terms if self.detector is not None else ()
+        self.criterion = Criterion(loss.lambda_det, loss.mode, loss.giou_weight, terms)
 
         self._declare_trainable()
         self._eval_preds: list[dict] = []
@@ -232,11 +209,9 @@ class HiLMD(L.LightningModule):
             return "spatial"
         if name.startswith("detector."):
             return "spatial"
-        if name.startswith("projection.qformer."):   # MiniGPT-4: pretrained Q-Former frozen, linear trains
-            p = self.settings["projection"]
-            frozen = p.frozen if p.frozen is not None else bool(p.pretrained)
-            return None if frozen else "mllm"
-        if name.startswith("vision.st_adapters.") or name.startswith("projection."):
+        if name.startswith("projection."):   # the projection says what of it trains (MiniGPT-4: not its Q-Former)
+            return "mllm" if self.projection.trainable(name[len("projection."):]) else None
+        if name.startswith("vision.st_adapters."):
             return "mllm"
         if name.startswith("vision.vit."):
             return None
@@ -245,7 +220,7 @@ class HiLMD(L.LightningModule):
             if mode == "full":
                 return "mllm"
             if name.startswith("llm.added."):
-                return "mllm" if self.detector_type == "llm_vocab" else None
+                return "mllm" if DETECTORS.get(self.detector_type).trains_added_tokens else None
             if mode == "lora" and "lora_" in name:
                 return "mllm"
             return None
@@ -264,7 +239,8 @@ class HiLMD(L.LightningModule):
         return groups
 
     def _frozen_modules(self) -> list[nn.Module]:
-        mods: list[nn.Module] = [self.vision.vit]
+        """Modules whose weights never train: kept in eval mode (no dropout, fixed statistics)."""
+        mods: list[nn.Module] = [self.vision.vit, *self.projection.frozen_modules()]
         if self.llm.training_mode != "full":
             mods.append(self.llm.model)
         return mods
@@ -348,12 +324,7 @@ class HiLMD(L.LightningModule):
         scales = self.spatial_encoder(batch["hr"]) if self.spatial_encoder is not None else None
         spatial = torch.cat(scales, dim=1) if scales is not None else None
         v = self.vision(batch["video"], spatial if self.vision.p_adapters is not None else None)
-        instruction = instruction_mask = None
-        if self.projection.instruction_aware:
-            ids = batch["gen_input_ids"]
-            instruction = self.llm.embed(ids)
-            instruction_mask = batch["gen_attention_mask"] * (ids != self.text_processor.image_token_id)
-        z_v = self.projection(v, instruction, instruction_mask)
+        z_v = self.projection(v, batch.get("prompt") if self.projection.instruction_aware else None)
         b = batch["video"].shape[0]
         assert z_v.shape == (b, self.num_visual_tokens, self.llm.dim), (z_v.shape, self.num_visual_tokens)
         return z_v, scales

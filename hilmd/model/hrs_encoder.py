@@ -27,10 +27,13 @@ the feature maps at strides ``(8, 16, 32)`` and ``channels`` names their widths.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from .registry import Registry
 
 STRIDES = (8, 16, 32)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -210,36 +213,66 @@ def sincos_position(h: int, w: int, dim: int, device=None, dtype=None) -> torch.
     return code.permute(2, 0, 1).to(dtype)
 
 
+BACKBONES: Registry[Callable[[dict, str | None], nn.Module]] = Registry("spatial.encoder")
+"""``spatial.encoder`` -> ``factory(config, pretrained)`` of a multi-scale backbone (Table HRES).
+
+``config`` holds kwargs of the random config (``HRSResNet`` widths/depths, ``ResNetConfig``,
+``ViTConfig``); ``pretrained`` is a local directory for ``from_pretrained``. Every backbone returns
+its feature maps finest first (1/8, 1/16, 1/32 of the input)."""
+
+
+@BACKBONES.register("hrs_resnet")
+def _hrs_resnet(config: dict, pretrained: str | None) -> nn.Module:
+    if pretrained:
+        raise ValueError("hrs_resnet is the paper's CNN, trained from scratch; it has no pretrained weights")
+    return HRSResNet(tuple(config.get("widths", (64, 128, 256, 512))), tuple(config.get("depths", (2, 2, 2, 2))))
+
+
+@BACKBONES.register("resnet50")
+def _resnet50(config: dict, pretrained: str | None) -> nn.Module:
+    return _hf_resnet([3, 4, 6, 3], config, pretrained)
+
+
+@BACKBONES.register("resnet101")
+def _resnet101(config: dict, pretrained: str | None) -> nn.Module:
+    return _hf_resnet([3, 4, 23, 3], config, pretrained)
+
+
+def _hf_resnet(depths: list[int], config: dict, pretrained: str | None) -> nn.Module:
+    from transformers import ResNetConfig, ResNetModel
+
+    if pretrained:
+        return HFResNetBackbone(ResNetModel.from_pretrained(pretrained))
+    kw = {"depths": depths, "layer_type": "bottleneck", "hidden_sizes": [256, 512, 1024, 2048]} | config
+    return HFResNetBackbone(ResNetModel(ResNetConfig(**kw)))
+
+
+@BACKBONES.register("vit_b")
+def _vit_b(config: dict, pretrained: str | None) -> nn.Module:
+    size = {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072}
+    return _hf_vit(size, config, pretrained)
+
+
+@BACKBONES.register("vit_l")
+def _vit_l(config: dict, pretrained: str | None) -> nn.Module:
+    size = {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096}
+    return _hf_vit(size, config, pretrained)
+
+
+def _hf_vit(size: dict, config: dict, pretrained: str | None) -> nn.Module:
+    from transformers import ViTConfig, ViTModel
+
+    if pretrained:
+        return HFViTBackbone(ViTModel.from_pretrained(pretrained, add_pooling_layer=False))
+    kw = size | {"patch_size": 16, "image_size": 224} | config
+    return HFViTBackbone(ViTModel(ViTConfig(**kw), add_pooling_layer=False))
+
+
+@BACKBONES.register("none")
+def _patch_embed(config: dict, pretrained: str | None) -> nn.Module:   # "w/o HRES"
+    return PatchEmbedBackbone(int(config.get("dim", 64)))
+
+
 def build_backbone(encoder: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
-    """``hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none`` -> a multi-scale backbone.
-
-    ``config`` holds kwargs of the random config (``HRSResNet`` widths/depths, ``ResNetConfig``,
-    ``ViTConfig``); ``pretrained`` is a local directory for ``from_pretrained``.
-    """
-    config = dict(config or {})
-    if encoder == "hrs_resnet":
-        if pretrained:
-            raise ValueError("hrs_resnet is the paper's CNN, trained from scratch; it has no pretrained weights")
-        return HRSResNet(tuple(config.get("widths", (64, 128, 256, 512))), tuple(config.get("depths", (2, 2, 2, 2))))
-    if encoder == "none":
-        return PatchEmbedBackbone(int(config.get("dim", 64)))
-    if encoder in ("resnet50", "resnet101"):
-        from transformers import ResNetConfig, ResNetModel
-
-        if pretrained:
-            return HFResNetBackbone(ResNetModel.from_pretrained(pretrained))
-        defaults = {"resnet50": [3, 4, 6, 3], "resnet101": [3, 4, 23, 3]}[encoder]
-        kw = {"depths": defaults, "layer_type": "bottleneck", "hidden_sizes": [256, 512, 1024, 2048]} | config
-        return HFResNetBackbone(ResNetModel(ResNetConfig(**kw)))
-    if encoder in ("vit_b", "vit_l"):
-        from transformers import ViTConfig, ViTModel
-
-        if pretrained:
-            return HFViTBackbone(ViTModel.from_pretrained(pretrained, add_pooling_layer=False))
-        defaults = {
-            "vit_b": {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072},
-            "vit_l": {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096},
-        }[encoder]
-        kw = defaults | {"patch_size": 16, "image_size": 224} | config
-        return HFViTBackbone(ViTModel(ViTConfig(**kw), add_pooling_layer=False))
-    raise ValueError(f"unknown spatial.encoder {encoder!r}: hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none")
+    """``spatial.encoder`` -> a multi-scale backbone (``BACKBONES``)."""
+    return BACKBONES.get(encoder)(dict(config or {}), pretrained)

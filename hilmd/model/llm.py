@@ -23,8 +23,13 @@ is suppressed at generation.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import nn
+
+from .paths import local_path
+from .registry import Registry
 
 
 class AddedTokens(nn.Module):
@@ -76,6 +81,8 @@ class ExtendedHead(nn.Module):
 
 
 class LanguageModel(nn.Module):
+    """The LLM and its tokenizer, trained ``frozen`` / ``lora`` / ``full``."""
+
     def __init__(self, model: nn.Module, tokenizer, training: str = "frozen", lora_r: int = 8,
                  lora_alpha: int = 16, lora_dropout: float = 0.05,
                  lora_target_modules: list[str] | None = None):
@@ -153,3 +160,32 @@ def build_tokenizer(path: str | None):
     from .tokenizer import builtin_tokenizer
 
     return builtin_tokenizer()
+
+
+LANGUAGE_MODELS: Registry[Callable[[object], LanguageModel]] = Registry("llm.kind")
+"""``llm.kind`` -> ``factory(LLMSettings)`` of the ``LanguageModel`` (tokenizer included)."""
+
+
+@LANGUAGE_MODELS.register("causal_lm")
+def _causal_lm(s) -> LanguageModel:
+    """A pretrained causal LM from a local folder (Vicuna-7B, OPT-1.3B), or a random one of ``llm.config``."""
+    pretrained = local_path(s.pretrained)
+    if not pretrained and not s.config:
+        raise ValueError("llm: neither llm.pretrained (a local folder) nor llm.config (the size of a random LM) "
+                         "is set; a random LM of the default config would be a 7B Llama")
+    tokenizer = build_tokenizer(local_path(s.tokenizer) or pretrained)
+    lm = build_causal_lm(s.config, pretrained, vocab_size=len(tokenizer), dtype=s.dtype)
+    return LanguageModel(lm, tokenizer, s.training, s.lora_r, s.lora_alpha, s.lora_dropout, s.lora_target_modules)
+
+
+@LANGUAGE_MODELS.register("text_decoder")
+def _text_decoder(s) -> LanguageModel:
+    """Table generator's non-LLM caption decoder: a small decoder-only transformer trained from scratch."""
+    if s.pretrained:
+        raise ValueError("llm.kind text_decoder is trained from scratch: llm.pretrained must be null")
+    if not s.config:
+        raise ValueError("llm.kind text_decoder needs its size in llm.config (e.g. the row file of "
+                         "sweeps/rows/ablation-generator/text-decoder.yaml)")
+    tokenizer = build_tokenizer(local_path(s.tokenizer))
+    lm = build_causal_lm(s.config, None, vocab_size=len(tokenizer), dtype=s.dtype)
+    return LanguageModel(lm, tokenizer, "full")

@@ -27,7 +27,11 @@ from hilmd.text import IGNORE_INDEX
 
 
 class Criterion:
-    def __init__(self, lambda_det: float = 2.0, mode: str = "joint", giou_weight: float = 0.0):
+    """Weights the named losses (DETR style): L_cap by 1, each of the detector's ``loss_terms`` by
+    lambda_det (``loss_giou`` by lambda_det * giou_weight). A loss without a weight is an error."""
+
+    def __init__(self, lambda_det: float = 2.0, mode: str = "joint", giou_weight: float = 0.0,
+                 detector_terms: tuple[str, ...] | None = None):
         if mode not in ("joint", "independent"):
             raise ValueError(f"loss.mode must be joint | independent, got {mode!r}")
         if giou_weight < 0:
@@ -35,14 +39,17 @@ class Criterion:
         self.lambda_det = float(lambda_det)
         self.mode = mode
         self.giou_weight = float(giou_weight)
+        # null: every term a detector of this package can return (the weights of the unused ones never count)
+        self.detector_terms = tuple(detector_terms) if detector_terms is not None else (
+            "loss_act", "loss_box", "loss_giou")
 
     @property
     def detach_detector_inputs(self) -> bool:
         return self.mode == "independent"
 
     def weights(self) -> dict[str, float]:
-        return {"loss_cap": 1.0, "loss_act": self.lambda_det, "loss_box": self.lambda_det,
-                "loss_giou": self.lambda_det * self.giou_weight}
+        scale = {"loss_giou": self.giou_weight}
+        return {"loss_cap": 1.0} | {k: self.lambda_det * scale.get(k, 1.0) for k in self.detector_terms}
 
     @staticmethod
     def caption_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
@@ -54,5 +61,9 @@ class Criterion:
 
     def __call__(self, losses: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         w = self.weights()
+        unknown = sorted(set(losses) - set(w))
+        if unknown:
+            raise KeyError(f"losses {unknown} have no weight (weighted: {sorted(w)}); declare them in the "
+                           "detector's loss_terms")
         total = sum(w[k] * v for k, v in losses.items())
         return {"loss": total, **losses}

@@ -1,29 +1,108 @@
 """Projection of visual tokens into the LLM's embedding space: Z_v = project(V^K) (paper §3.3).
 
-* ``LinearProjection`` — MiniGPT-4-style single linear layer over every visual token.
-* ``QFormerProjection`` — BLIP-2's Q-Former (transformers ``Blip2QFormerModel``) + linear:
-  ``num_query_tokens`` learned queries cross-attend all tokens of all frames (a learned frame
-  embedding is added so that the Q-Former can tell frames apart), and a linear layer maps them to
-  the LLM width. With ``instruction_aware`` (InstructBLIP) the prompt's tokens join the queries in
-  the Q-Former's self-attention (``use_qformer_text_input``). InstructBLIP embeds the instruction
-  with the Q-Former's own BERT vocabulary; we embed it with the LLM's (frozen) input embeddings
-  and a trainable linear map to the Q-Former width, so that no second tokenizer is needed.
+Built by ``PROJECTIONS`` (``projection.type``); each kind says which of its weights train
+(``trainable``) and which frozen submodules stay in eval mode (``frozen_modules``):
+
+* ``linear`` -- MiniGPT-4-style single linear layer over every visual token.
+* ``qformer`` -- BLIP-2's Q-Former (transformers ``Blip2QFormerModel``) + linear: ``num_query_tokens``
+  learned queries cross-attend all tokens of all frames (a learned frame embedding is added so that
+  the Q-Former can tell frames apart), and a linear layer maps them to the LLM width. MiniGPT-4:
+  the pretrained Q-Former *and its query tokens* are frozen, the linear layer (``llama_proj``)
+  trains. With ``instruction_aware`` (InstructBLIP) the Q-Former is an
+  ``InstructBlipQFormerModel``: the instruction, tokenized by the Q-Former's own tokenizer and
+  embedded by its own BERT embeddings, joins the queries in its self-attention.
+* ``video_qformer`` -- Video-LLaMA: the image Q-Former (frozen, with its query tokens) on every
+  frame apart, a learned frame position embedding, then a video Q-Former (2 layers,
+  cross-attention in every layer) whose own query tokens read all frames' queries, then
+  ``llama_proj``.
+
+A pretrained Q-Former folder (``python -m hilmd.checkpoints convert``) holds the transformers
+model (``config.json``, ``model.safetensors``) and ``hilmd_projection.safetensors`` beside it: the
+``query_tokens`` a ``Blip2QFormerModel`` folder cannot hold, and, where the release has one, the
+linear map to its LLM (``proj.weight``, ``proj.bias``: MiniGPT-4's ``llama_proj``, BLIP-2's
+``language_projection``). The Video-LLaMA folder adds ``frame_position_embedding``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import torch
 from torch import nn
 
+from .registry import Registry
 
+EXTRA_FILE = "hilmd_projection.safetensors"
+
+
+class Projection(Protocol):
+    """What ``HiLMD`` may call on a projection."""
+
+    num_tokens: int            # N_v, the visual tokens it hands the LLM per sample
+    instruction_aware: bool    # it reads the prompt text (``prompts`` in forward)
+
+    def __call__(self, v: torch.Tensor, prompts: Sequence[str] | None = None) -> torch.Tensor: ...
+
+    def trainable(self, name: str) -> bool: ...           # a parameter name inside the projection
+
+    def frozen_modules(self) -> list[nn.Module]: ...      # kept in eval mode in training
+
+
+@dataclass
+class ProjectionInputs:
+    """What a projection factory is given (paths already resolved)."""
+
+    settings: object           # ProjectionSettings
+    vision_dim: int            # C, the ViT width
+    num_frames: int            # frames the temporal stream hands over (1: image only)
+    tokens_per_frame: int
+    llm_dim: int
+    pretrained: str | None
+    video_pretrained: str | None
+
+
+PROJECTIONS: Registry[Callable[[ProjectionInputs], nn.Module]] = Registry("projection.type")
+
+
+def load_extra(folder: str | Path, required: Sequence[str], optional: Sequence[str] = ()) -> dict[str, torch.Tensor]:
+    """The tensors of ``<folder>/hilmd_projection.safetensors`` that a Q-Former folder carries."""
+    from safetensors.torch import load_file
+
+    file = Path(folder) / EXTRA_FILE
+    if not file.is_file():
+        raise FileNotFoundError(
+            f"{file}: missing. A transformers Q-Former folder holds no query tokens; write the folder with "
+            "`python -m hilmd.checkpoints convert --base ...` (docs/checkpoints.md)")
+    state = load_file(str(file))
+    missing = [k for k in required if k not in state]
+    if missing:
+        raise KeyError(f"{file}: no tensor {', '.join(missing)} (holds {sorted(state)})")
+    unknown = sorted(set(state) - set(required) - set(optional))
+    if unknown:
+        raise KeyError(f"{file}: unexpected tensors {unknown} (expected {list(required) + list(optional)})")
+    return state
+
+
+def _copy(param: torch.Tensor, value: torch.Tensor, file: str, key: str) -> None:
+    if tuple(value.shape) != tuple(param.shape):
+        raise ValueError(f"{file}: {key} has shape {tuple(value.shape)}, this model needs {tuple(param.shape)}")
+    with torch.no_grad():
+        param.copy_(value.to(param.dtype))
+
+
+# =============================================================================================
+# linear (MiniGPT-4's llama_proj over every token)
+# =============================================================================================
 class LinearProjection(nn.Module):
+    instruction_aware = False
+
     def __init__(self, vision_dim: int, llm_dim: int, num_tokens: int):
         super().__init__()
         self.proj = nn.Linear(vision_dim, llm_dim)
         self.num_tokens = num_tokens
-        self.instruction_aware = False
 
     def load_pretrained(self, path: str | Path) -> None:
         """Start from an aligned projection (MiniGPT-4's ``llama_proj``; stage 0's ``projection/``).
@@ -56,56 +135,228 @@ class LinearProjection(nn.Module):
             self.proj.weight.copy_(w)
             self.proj.bias.copy_(b)
 
-    def forward(self, v: torch.Tensor, instruction: torch.Tensor | None = None,
-                instruction_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def trainable(self, name: str) -> bool:
+        return True
+
+    def frozen_modules(self) -> list[nn.Module]:
+        return []
+
+    def forward(self, v: torch.Tensor, prompts: Sequence[str] | None = None) -> torch.Tensor:
         assert v.shape[1] == self.num_tokens, (v.shape, self.num_tokens)
         return self.proj(v)
 
 
+@PROJECTIONS.register("linear")
+def _linear(x: ProjectionInputs) -> nn.Module:
+    if x.settings.instruction_aware:
+        raise ValueError("projection.instruction_aware needs projection.type: qformer")
+    proj = LinearProjection(x.vision_dim, x.llm_dim, x.num_frames * x.tokens_per_frame)
+    if x.pretrained:
+        proj.load_pretrained(x.pretrained)
+    return proj
+
+
+# =============================================================================================
+# Q-Former (BLIP-2, MiniGPT-4, InstructBLIP)
+# =============================================================================================
 class QFormerProjection(nn.Module):
-    def __init__(self, qformer: nn.Module, vision_dim: int, llm_dim: int, num_query_tokens: int,
-                 num_frames: int, instruction_aware: bool = False):
+    """``qformer``: a Q-Former reads all frames' tokens; its queries, mapped to the LLM, are Z_v.
+
+    ``tokenizer`` (InstructBLIP only): the Q-Former's own tokenizer for the instruction.
+    ``frozen``: the Q-Former and its query tokens stay as loaded (MiniGPT-4, Video-LLaMA's image
+    Q-Former); the frame embedding and the linear map to the LLM train.
+    """
+
+    def __init__(self, qformer: nn.Module, vision_dim: int, llm_dim: int | None, num_query_tokens: int,
+                 num_frames: int, instruction_aware: bool = False, tokenizer=None, frozen: bool = False,
+                 max_instruction_tokens: int = 128):
         super().__init__()
         cfg = qformer.config
         if cfg.encoder_hidden_size != vision_dim:
             raise ValueError(f"Q-Former encoder_hidden_size {cfg.encoder_hidden_size} != ViT width {vision_dim}")
-        if instruction_aware and not cfg.use_qformer_text_input:
-            raise ValueError("an instruction-aware Q-Former needs use_qformer_text_input=True in its config")
+        if instruction_aware and (tokenizer is None or not hasattr(qformer, "embeddings")
+                                  or not hasattr(qformer.embeddings, "word_embeddings")):
+            raise ValueError("an instruction-aware Q-Former needs an InstructBlipQFormerModel and its tokenizer")
         self.qformer = qformer
         self.query_tokens = nn.Parameter(torch.randn(1, num_query_tokens, cfg.hidden_size) * 0.02)
         self.frame_embed = nn.Parameter(torch.zeros(num_frames, vision_dim)) if num_frames > 1 else None
-        self.instruction_proj = nn.Linear(llm_dim, cfg.hidden_size) if instruction_aware else None
-        self.proj = nn.Linear(cfg.hidden_size, llm_dim)
+        # llm_dim None: the queries go on to another module (Video-LLaMA's video Q-Former), not to the LLM
+        self.proj = nn.Linear(cfg.hidden_size, llm_dim) if llm_dim is not None else nn.Identity()
         self.num_frames = num_frames
         self.num_tokens = num_query_tokens
-        self.instruction_aware = instruction_aware
+        self.instruction_aware = bool(instruction_aware)
+        self.tokenizer = tokenizer
+        self.max_instruction_tokens = int(max_instruction_tokens)
+        self.frozen = bool(frozen)
 
-    def forward(self, v: torch.Tensor, instruction: torch.Tensor | None = None,
-                instruction_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """v: B x (L * n) x C visual tokens; instruction: B x T x D_t prompt embeddings."""
+    def load_extra(self, folder: str | Path, load_proj: bool = True) -> None:
+        """query_tokens (and the release's linear map to its LLM) from ``hilmd_projection.safetensors``."""
+        file = str(Path(folder) / EXTRA_FILE)
+        state = load_extra(folder, ["query_tokens"], ["proj.weight", "proj.bias"])
+        _copy(self.query_tokens, state["query_tokens"], file, "query_tokens")
+        if load_proj and "proj.weight" in state and isinstance(self.proj, nn.Linear):
+            for key in ("weight", "bias"):
+                try:
+                    _copy(getattr(self.proj, key), state[f"proj.{key}"], file, f"proj.{key}")
+                except ValueError as e:
+                    raise ValueError(f"{e}: the release's projection belongs to another LLM width; set "
+                                     "projection.load_proj: false to start it at random") from None
+
+    def trainable(self, name: str) -> bool:
+        if name.startswith("qformer.") or name == "query_tokens":
+            return not self.frozen
+        return True
+
+    def frozen_modules(self) -> list[nn.Module]:
+        return [self.qformer] if self.frozen else []
+
+    def _instruction(self, prompts: Sequence[str] | None, device) -> tuple[torch.Tensor, torch.Tensor]:
+        if prompts is None:
+            raise ValueError("the instruction-aware Q-Former needs the batch's prompts")
+        tok = self.tokenizer(list(prompts), padding="longest", truncation=True,
+                             max_length=self.max_instruction_tokens, return_tensors="pt")
+        return tok["input_ids"].to(device), tok["attention_mask"].to(device)
+
+    def forward(self, v: torch.Tensor, prompts: Sequence[str] | None = None) -> torch.Tensor:
+        """v: B x (L * n) x C visual tokens; prompts: the instruction texts (InstructBLIP) -> B x Q x D_t."""
         b, n, c = v.shape
         if self.frame_embed is not None:
             assert n % self.num_frames == 0, (n, self.num_frames)
             v = (v.view(b, self.num_frames, n // self.num_frames, c) + self.frame_embed[None, :, None]).view(b, n, c)
         queries = self.query_tokens.expand(b, -1, -1)
-        mask = None
         if self.instruction_aware:
-            if instruction is None or instruction_mask is None:
-                raise ValueError("the instruction-aware Q-Former needs the prompt embeddings and mask")
-            queries = torch.cat([queries, self.instruction_proj(instruction)], dim=1)
-            ones = torch.ones(b, self.num_tokens, dtype=instruction_mask.dtype, device=v.device)
-            mask = torch.cat([ones, instruction_mask], dim=1)
-        out = self.qformer(
-            query_embeds=queries, query_length=self.num_tokens, attention_mask=mask, encoder_hidden_states=v,
-        ).last_hidden_state[:, : self.num_tokens]
-        return self.proj(out)
+            ids, mask = self._instruction(prompts, v.device)
+            ones = torch.ones(b, self.num_tokens, dtype=mask.dtype, device=v.device)
+            out = self.qformer(input_ids=ids, attention_mask=torch.cat([ones, mask], dim=1), query_embeds=queries,
+                               encoder_hidden_states=v).last_hidden_state
+        else:
+            out = self.qformer(query_embeds=queries, query_length=self.num_tokens,
+                               encoder_hidden_states=v).last_hidden_state
+        return self.proj(out[:, : self.num_tokens])
 
 
 def build_qformer(vision_dim: int, config: dict | None = None, pretrained: str | None = None,
-                  instruction_aware: bool = False):
-    from transformers import Blip2QFormerConfig, Blip2QFormerModel
-
+                  instruction_aware: bool = False, vocab_size: int | None = None):
+    """A ``Blip2QFormerModel`` (or, instruction-aware, an ``InstructBlipQFormerModel``)."""
+    if instruction_aware:
+        from transformers import InstructBlipQFormerConfig as Config
+        from transformers import InstructBlipQFormerModel as Model
+    else:
+        from transformers import Blip2QFormerConfig as Config
+        from transformers import Blip2QFormerModel as Model
     if pretrained:
-        return Blip2QFormerModel.from_pretrained(pretrained)
-    kw = {"encoder_hidden_size": vision_dim, "use_qformer_text_input": instruction_aware} | dict(config or {})
-    return Blip2QFormerModel(Blip2QFormerConfig(**kw))
+        return Model.from_pretrained(pretrained)
+    kw = {"encoder_hidden_size": vision_dim} | dict(config or {})
+    kw.pop("use_qformer_text_input", None)
+    if instruction_aware and vocab_size is not None:
+        kw.setdefault("vocab_size", vocab_size)
+    return Model(Config(**kw))
+
+
+def _qformer_tokenizer(pretrained: str | None):
+    """InstructBLIP's Q-Former tokenizer: the converted folder's; random Q-Formers use the built-in one."""
+    if pretrained:
+        from transformers import AutoTokenizer
+
+        return AutoTokenizer.from_pretrained(pretrained)
+    from .tokenizer import builtin_tokenizer
+
+    return builtin_tokenizer()
+
+
+def _frozen(settings) -> bool:
+    return settings.frozen if settings.frozen is not None else bool(settings.pretrained)
+
+
+@PROJECTIONS.register("qformer")
+def _qformer(x: ProjectionInputs) -> nn.Module:
+    s = x.settings
+    tokenizer = _qformer_tokenizer(x.pretrained) if s.instruction_aware else None
+    qformer = build_qformer(x.vision_dim, s.config, x.pretrained, s.instruction_aware,
+                            vocab_size=len(tokenizer) if tokenizer is not None else None)
+    proj = QFormerProjection(qformer, x.vision_dim, x.llm_dim, s.num_query_tokens, x.num_frames,
+                             s.instruction_aware, tokenizer, frozen=_frozen(s))
+    if x.pretrained:
+        proj.load_extra(x.pretrained, load_proj=s.load_proj)
+    return proj
+
+
+# =============================================================================================
+# Video-LLaMA's video Q-Former
+# =============================================================================================
+class VideoQFormerProjection(nn.Module):
+    """``video_qformer`` (Video-LLaMA): image Q-Former per frame -> + frame position -> video Q-Former."""
+
+    instruction_aware = False
+
+    def __init__(self, image_qformer: QFormerProjection, video_qformer: nn.Module, llm_dim: int,
+                 num_video_query_tokens: int, num_frames: int, max_frames: int = 32):
+        super().__init__()
+        if image_qformer.frame_embed is not None:
+            raise ValueError("the image Q-Former of video_qformer reads one frame at a time")
+        width = image_qformer.qformer.config.hidden_size
+        if video_qformer.config.encoder_hidden_size != width:
+            raise ValueError(f"video Q-Former encoder_hidden_size {video_qformer.config.encoder_hidden_size} "
+                             f"!= image Q-Former width {width}")
+        if num_frames > max_frames:
+            raise ValueError(f"{num_frames} frames, the frame position embedding has {max_frames}")
+        self.image_qformer = image_qformer
+        self.frame_position = nn.Embedding(max_frames, width)
+        self.video_qformer = video_qformer
+        vw = video_qformer.config.hidden_size
+        self.video_query_tokens = nn.Parameter(torch.randn(1, num_video_query_tokens, vw) * 0.02)
+        self.proj = nn.Linear(vw, llm_dim)
+        self.num_frames = num_frames
+        self.num_tokens = num_video_query_tokens
+
+    def load_video(self, folder: str | Path) -> None:
+        """The video Q-Former's query tokens, frame positions and ``llama_proj`` (Video-LLaMA's checkpoint)."""
+        file = str(Path(folder) / EXTRA_FILE)
+        state = load_extra(folder, ["query_tokens", "frame_position_embedding", "proj.weight", "proj.bias"])
+        _copy(self.video_query_tokens, state["query_tokens"], file, "query_tokens")
+        _copy(self.frame_position.weight, state["frame_position_embedding"], file, "frame_position_embedding")
+        _copy(self.proj.weight, state["proj.weight"], file, "proj.weight")
+        _copy(self.proj.bias, state["proj.bias"], file, "proj.bias")
+
+    def trainable(self, name: str) -> bool:
+        if name.startswith("image_qformer."):
+            return self.image_qformer.trainable(name[len("image_qformer."):])
+        return True
+
+    def frozen_modules(self) -> list[nn.Module]:
+        return self.image_qformer.frozen_modules()
+
+    def forward(self, v: torch.Tensor, prompts: Sequence[str] | None = None) -> torch.Tensor:
+        b, n, c = v.shape
+        t = self.num_frames
+        assert n % t == 0, (n, t)
+        frames = v.reshape(b * t, n // t, c)
+        iq = self.image_qformer.qformer(
+            query_embeds=self.image_qformer.query_tokens.expand(b * t, -1, -1),
+            query_length=self.image_qformer.num_tokens, encoder_hidden_states=frames,
+        ).last_hidden_state[:, : self.image_qformer.num_tokens]                  # BT x Q x D
+        q = iq.reshape(b, t, iq.shape[1], iq.shape[2])
+        q = q + self.frame_position(torch.arange(t, device=v.device))[None, :, None]
+        q = q.reshape(b, t * iq.shape[1], iq.shape[2])
+        out = self.video_qformer(query_embeds=self.video_query_tokens.expand(b, -1, -1), query_length=self.num_tokens,
+                                 encoder_hidden_states=q).last_hidden_state[:, : self.num_tokens]
+        return self.proj(out)
+
+
+@PROJECTIONS.register("video_qformer")
+def _video_qformer(x: ProjectionInputs) -> nn.Module:
+    s = x.settings
+    if s.instruction_aware:
+        raise ValueError("projection.instruction_aware needs projection.type: qformer")
+    qformer = build_qformer(x.vision_dim, s.config, x.pretrained)
+    image = QFormerProjection(qformer, x.vision_dim, None, s.num_query_tokens, 1, frozen=_frozen(s))
+    if x.pretrained:
+        image.load_extra(x.pretrained, load_proj=False)
+    width = qformer.config.hidden_size
+    video_cfg = {"num_hidden_layers": 2, "cross_attention_frequency": 1, "hidden_size": width} | dict(s.video_config or {})
+    video_cfg["encoder_hidden_size"] = width
+    video = build_qformer(width, video_cfg, x.video_pretrained)
+    out = VideoQFormerProjection(image, video, x.llm_dim, s.num_video_query_tokens, x.num_frames)
+    if x.video_pretrained:
+        out.load_video(x.video_pretrained)
+    return out

@@ -8,13 +8,33 @@ with paper defaults.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
+
+from .detector import DETECTORS
+from .hrs_encoder import BACKBONES
+from .llm import LANGUAGE_MODELS
+from .projection import PROJECTIONS
+from .vision import VISION_TOWERS
+
+# The values of the settings that pick a part are the names of its registry: one source, and the
+# CLI refuses any other value with the allowed list.
+VisionKind = Literal[VISION_TOWERS.names()]
+SpatialEncoder = Literal[BACKBONES.names()]
+ProjectionType = Literal[PROJECTIONS.names()]
+LLMKind = Literal[LANGUAGE_MODELS.names()]
+DetectorType = Literal[DETECTORS.names()]
+# (settings class, field) -> the registry that holds its values: HiLMD checks these against the live
+# registry, so a part registered after import (a plug-in, a test) builds from Python as well.
+REGISTRY_FIELDS = {("VisionSettings", "kind"): VISION_TOWERS, ("SpatialSettings", "encoder"): BACKBONES,
+                   ("ProjectionSettings", "type"): PROJECTIONS, ("LLMSettings", "kind"): LANGUAGE_MODELS,
+                   ("DetectorSettings", "type"): DETECTORS}
 
 
 @dataclass
 class VisionSettings:
-    kind: str = "clip"                          # clip | blip2 (EVA-CLIP ViT-g of BLIP-2 / MiniGPT-4)
+    kind: VisionKind = "clip"                   # clip | blip2 (EVA-CLIP ViT-g of BLIP-2 / MiniGPT-4)
     pretrained: str | None = None               # local directory for from_pretrained
     config: dict | None = None                  # kwargs of a random CLIPVisionConfig / Blip2VisionConfig
     num_frames: int = 5                         # L frames per clip (must match the data's num_frames)
@@ -25,12 +45,13 @@ class VisionSettings:
     pool_tokens: int | None = None              # visual tokens per frame to the LLM (square; null = all)
     input_size: int | None = None               # frame size the ViT runs at (null: its own; else interpolated)
     gradient_checkpointing: bool = False        # recompute the frozen ViT blocks in backward (memory for time)
+    video: bool | None = None                   # every frame through the ViT; null: iff st_adapter (true alone: Video-LLaMA)
 
 
 @dataclass
 class SpatialSettings:
     enabled: bool = True                        # the spatial perception stream ("+SPS"); off builds nothing
-    encoder: str = "hrs_resnet"                 # hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none
+    encoder: SpatialEncoder = "hrs_resnet"      # hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none
     pretrained: str | None = None
     config: dict | None = None                  # hrs_resnet: widths, depths; else ResNetConfig / ViTConfig kwargs
     num_scales: int = 3                         # 1 | 2 | 3 (the finest first: I_1, I_1+I_2, all)
@@ -43,21 +64,25 @@ class SpatialSettings:
 
 @dataclass
 class ProjectionSettings:
-    type: str = "linear"                        # linear | qformer
+    type: ProjectionType = "linear"             # linear | qformer | video_qformer (Video-LLaMA)
     num_query_tokens: int = 32
-    config: dict | None = None                  # kwargs of a random Blip2QFormerConfig
-    pretrained: str | None = None               # qformer: local Q-Former dir; linear: aligned projection
-    frozen: bool | None = None                  # Q-Former weights frozen; null: frozen iff pretrained (MiniGPT-4)
-    instruction_aware: bool = False             # InstructBLIP: the Q-Former sees the prompt
+    config: dict | None = None                  # kwargs of a random Blip2QFormerConfig (InstructBlipQFormerConfig)
+    pretrained: str | None = None               # qformer: converted Q-Former dir; linear: aligned projection
+    frozen: bool | None = None                  # Q-Former + query tokens frozen; null: iff pretrained (MiniGPT-4)
+    instruction_aware: bool = False             # InstructBLIP: the Q-Former reads the prompt (its own tokenizer)
+    load_proj: bool = True                      # qformer: start the linear map from the folder's (llama_proj)
+    video_pretrained: str | None = None         # video_qformer: converted video Q-Former dir (Video-LLaMA)
+    video_config: dict | None = None            # video_qformer: kwargs of its random Blip2QFormerConfig
+    num_video_query_tokens: int = 32
 
 
 @dataclass
 class LLMSettings:
-    kind: str = "causal_lm"                     # causal_lm | text_decoder (non-LLM decoder from scratch)
+    kind: LLMKind = "causal_lm"                 # causal_lm | text_decoder (non-LLM decoder from scratch)
     pretrained: str | None = None
     config: dict | None = None                  # kwargs of a random AutoConfig (model_type, sizes)
     tokenizer: str | None = None                # local path; null: pretrained's, else the built-in one
-    training: str = "frozen"                    # frozen | lora (text_decoder always trains fully)
+    training: Literal["frozen", "lora"] = "frozen"  # text_decoder always trains fully
     lora_r: int = 8
     lora_alpha: int = 16
     lora_dropout: float = 0.05
@@ -67,12 +92,12 @@ class LLMSettings:
 
 @dataclass
 class DetectorSettings:
-    type: str = "query_aware"                   # query_aware | detr | mlp | llm_numeric | llm_vocab
-    source: str = "auto"                        # auto | hrs | visual_tokens
-    token: str = "answer_end"                   # answer_end (the eos of the answer) | answer_mean | prompt_end
+    type: DetectorType = "query_aware"          # query_aware | detr | mlp | llm_numeric | llm_vocab
+    source: Literal["auto", "hrs", "visual_tokens"] = "auto"
+    token: Literal["answer_end", "answer_mean", "prompt_end"] = "answer_end"   # answer_end: the answer's eos
     dim: int = 256
     num_heads: int = 8
-    box_loss: str = "per_scale"                 # per_scale | weighted
+    box_loss: Literal["per_scale", "weighted"] = "per_scale"
     num_bins: int = 1000                        # llm_vocab: <bin_0> ... <bin_{K-1}>
     reference: bool = False                     # box centre relative to the attention's reference point (not in the paper)
 
@@ -80,7 +105,7 @@ class DetectorSettings:
 @dataclass
 class LossSettings:
     lambda_det: float = 2.0
-    mode: str = "joint"                         # joint | independent
+    mode: Literal["joint", "independent"] = "joint"
     giou_weight: float = 0.0                    # GIoU term in L_det beside the paper's L1 (0: the paper)
 
 
@@ -90,7 +115,7 @@ class OptimSettings:
     lr_spatial: float = 4e-4                    # HRS encoder, P-Adapters, detector head
     weight_decay: float = 0.05
     betas: tuple[float, float] = (0.9, 0.999)
-    scheduler: str = "cosine"                   # cosine | constant
+    scheduler: Literal["cosine", "constant"] = "cosine"
     warmup_steps: int = 0
     min_lr_ratio: float = 0.0
     max_steps: int | None = None                # null: trainer.estimated_stepping_batches

@@ -12,12 +12,16 @@ their parameter names, counts and checkpoints are clean and the ViT's own weight
   ``V^{k+1} <- V^{k+1} + alpha CrossAttn(LN(V^{k+1}), LN(I))`` with the spatial tokens I.
 
 Video input B x L x 3 x S x S becomes B*L images; with ``st_adapter: false`` (image-only
-baselines, "w/o ST") only the last frame is used. The output is V^K for every frame, optionally
+baselines, "w/o ST") only the last frame is used, unless ``video: true`` keeps every frame without
+adapters (Video-LLaMA, whose frames meet only in its video Q-Former). The output is V^K for every frame, optionally
 pooled to ``pool_tokens`` tokens per frame (adaptive average pooling of the patch grid; ``null``
 keeps CLS + all patches), flattened over frames: B x (L' * tokens_per_frame) x C.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -25,26 +29,48 @@ import torch.utils.checkpoint
 from torch import nn
 
 from .p_adapter import PAdapter
+from .registry import Registry
 from .st_adapter import STAdapter
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
 
+VISION_TOWERS: Registry[VisionTower] = Registry("vision.kind")
+
+
+@dataclass(frozen=True)
+class VisionTower:
+    """A ViT the temporal stream can carry: how to build it, and whether its ``last_hidden_state``
+    still needs the tower's final LayerNorm (CLIP applies it to CLS only; BLIP-2's vision model
+    applies ``post_layernorm``, i.e. BLIP-2 / MiniGPT-4's ``ln_vision``, to every token)."""
+
+    build: Callable[[dict | None, str | None], nn.Module]
+    final_norm_on_tokens: bool
+
+
+def _clip(config: dict | None, pretrained: str | None) -> nn.Module:
+    from transformers import CLIPVisionConfig, CLIPVisionModel
+
+    if pretrained:
+        return CLIPVisionModel.from_pretrained(pretrained)
+    return CLIPVisionModel(CLIPVisionConfig(**(config or {})))
+
+
+def _blip2(config: dict | None, pretrained: str | None) -> nn.Module:
+    from transformers import Blip2VisionConfig, Blip2VisionModel
+
+    if pretrained:
+        return Blip2VisionModel.from_pretrained(pretrained)
+    return Blip2VisionModel(Blip2VisionConfig(**(config or {})))
+
+
+VISION_TOWERS.register("clip", VisionTower(_clip, final_norm_on_tokens=True))
+VISION_TOWERS.register("blip2", VisionTower(_blip2, final_norm_on_tokens=False))   # EVA-CLIP ViT-g/14
+
+
 def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
-    if kind == "clip":
-        from transformers import CLIPVisionConfig, CLIPVisionModel
-
-        if pretrained:
-            return CLIPVisionModel.from_pretrained(pretrained)
-        return CLIPVisionModel(CLIPVisionConfig(**(config or {})))
-    if kind == "blip2":
-        from transformers import Blip2VisionConfig, Blip2VisionModel
-
-        if pretrained:
-            return Blip2VisionModel.from_pretrained(pretrained)
-        return Blip2VisionModel(Blip2VisionConfig(**(config or {})))
-    raise ValueError(f"unknown vision.kind {kind!r}: clip | blip2")
+    return VISION_TOWERS.get(kind).build(config, pretrained)
 
 
 def _checkpointed(forward):
@@ -70,10 +96,12 @@ class TemporalStream(nn.Module):
         pool_tokens: int | None = None,
         input_size: int | None = None,
         gradient_checkpointing: bool = False,
+        video: bool | None = None,
     ):
         super().__init__()
         self.vit = vit
         self.kind = kind
+        self.final_norm = VISION_TOWERS.get(kind).final_norm_on_tokens
         cfg = vit.config
         self.dim = cfg.hidden_size
         # input_size: the frame size the ViT runs at; another size than the tower's own interpolates
@@ -83,7 +111,12 @@ class TemporalStream(nn.Module):
         self.grid = self.image_size // cfg.patch_size
         layers = vit.encoder.layers
         n_blocks = len(layers)
-        self.num_frames = num_frames if st_adapter else 1
+        # video: every frame through the tower; null follows st_adapter (no ST-Adapters: the last frame,
+        # the image-only baselines); true without ST-Adapters is Video-LLaMA (frames apart in the ViT).
+        self.video = bool(st_adapter) if video is None else bool(video)
+        if st_adapter and not self.video:
+            raise ValueError("vision.video: false (the last frame only) leaves ST-Adapters nothing to mix over time")
+        self.num_frames = num_frames if self.video else 1
         self.input_frames = num_frames
         self.st_adapters = None
         if st_adapter:
@@ -157,7 +190,7 @@ class TemporalStream(nn.Module):
             raise ValueError(f"the ViT takes {self.image_size}^2 frames, the batch has {tuple(video.shape[-2:])}")
         if self.p_adapters is not None and spatial is None:
             raise ValueError("P-Adapters need the spatial tokens I")
-        frames = video if self.st_adapters is not None else video[:, -1:]   # "w/o ST": the last frame
+        frames = video if self.video else video[:, -1:]   # image only ("w/o ST"): the last frame
         x = (frames.flatten(0, 1) - self.mean) / self.std
         self._spatial = spatial
         try:
@@ -165,7 +198,7 @@ class TemporalStream(nn.Module):
             out = self.vit(pixel_values=x, **kw).last_hidden_state            # BL x (1 + G^2) x C
         finally:
             self._spatial = None
-        if self.kind == "clip":   # CLIPVisionModel applies its final LayerNorm to CLS only
+        if self.final_norm:   # CLIPVisionModel applies its final LayerNorm to CLS only
             out = self.vit.post_layernorm(out)
         if self.pool_tokens is not None:
             g = self.grid

@@ -1,0 +1,115 @@
+"""The registries of the model's parts: one source for the allowed values, a new part is one entry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import get_args, get_type_hints
+
+import pytest
+import torch
+from torch import nn
+
+from hilmd.model import settings as S
+from hilmd.model.detector import DETECTORS, MLP, DetectorSpec, cxcywh_to_xyxy
+from hilmd.model.loss import Criterion
+from tests.model_helpers import tiny_batch, tiny_model
+
+
+@pytest.mark.parametrize(("cls_name", "field"), sorted(S.REGISTRY_FIELDS))
+def test_settings_literals_are_the_registry_names(cls_name, field):
+    hint = get_type_hints(getattr(S, cls_name))[field]
+    assert get_args(hint) == S.REGISTRY_FIELDS[(cls_name, field)].names()
+    assert len(get_args(hint)) >= 2
+
+
+def test_every_registered_part_builds():
+    """Each name of each registry builds a model (the smoke sizes), so no entry is dead."""
+    for enc in ("hrs_resnet", "none"):
+        assert tiny_model(spatial={"encoder": enc}).spatial_encoder is not None
+    for det in DETECTORS.names():
+        m = tiny_model(detector={"type": det})
+        assert (m.detector is None) == (DETECTORS.get(det).build is None)
+        assert (m.text_processor.box_text is None) == (DETECTORS.get(det).box_text is None)
+    for ptype in ("linear", "qformer", "video_qformer"):
+        m = tiny_model(projection={"type": ptype, "video_config": {"num_hidden_layers": 1, "num_attention_heads": 2,
+                                                                   "intermediate_size": 32}},
+                       vision={"video": True} if ptype == "video_qformer" else {})
+        assert m.projection.num_tokens == m.num_visual_tokens
+
+
+@pytest.mark.parametrize(("group", "key", "bad"), [
+    ("detector", "type", "yolo"), ("spatial", "encoder", "resnet18"), ("projection", "type", "mlp"),
+    ("llm", "kind", "t5"), ("vision", "kind", "siglip"), ("detector", "token", "answer_start"),
+    ("llm", "training", "full"),
+])
+def test_python_construction_refuses_a_value_outside_the_choices(group, key, bad):
+    with pytest.raises(ValueError, match=rf"{group}\.{key} must be one of .*got '{bad}'"):
+        tiny_model(**{group: {key: bad}})
+
+
+def test_cli_refuses_a_wrong_choice_with_the_allowed_list(capsys):
+    import lightning as L
+    from lightning.pytorch.cli import LightningCLI
+
+    root = Path(__file__).resolve().parents[1]
+    args = ["--config", str(root / "configs/hilmd.yaml"), "--config", str(root / "configs/model/smoke.yaml"),
+            "--model.init_args.detector.type=yolo"]
+    with pytest.raises(SystemExit):
+        LightningCLI(L.LightningModule, subclass_mode_model=True, run=False, args=args,
+                     save_config_callback=None, trainer_defaults={"logger": False})
+    msg = capsys.readouterr().err
+    assert "yolo" in msg
+    for name in DETECTORS.names():
+        assert name in msg, msg[-2000:]
+
+
+class CornerDetector(nn.Module):
+    """A detector a user adds: the box from H by an MLP, with a loss term of its own."""
+
+    uses_query = True
+    uses_features = False
+    loss_terms = ("loss_box", "loss_corner")
+
+    def __init__(self, query_dim: int):
+        super().__init__()
+        self.head = MLP(query_dim, 8, 4, 2)
+
+    def forward(self, h, features=None, positions=None):
+        return {"boxes": cxcywh_to_xyxy(torch.sigmoid(self.head(h)))[:, None]}
+
+    def predict(self, out):
+        return out["boxes"][:, 0]
+
+    def loss(self, out, target):
+        box = out["boxes"][:, 0]
+        return {"loss_box": (box - target).abs().mean(), "loss_corner": (box[:, :2] - target[:, :2]).pow(2).mean()}
+
+
+def test_a_new_detector_is_one_registry_entry(monkeypatch):
+    spec = DetectorSpec(build=lambda s, query_dim, dims, giou: CornerDetector(query_dim))
+    monkeypatch.setitem(DETECTORS._entries, "corner", spec)
+    model = tiny_model(detector={"type": "corner"}, loss={"lambda_det": 3.0})
+    assert isinstance(model.detector, CornerDetector)
+    assert model.criterion.weights() == {"loss_cap": 1.0, "loss_box": 3.0, "loss_corner": 3.0}
+    assert all(p.requires_grad for p in model.detector.parameters())
+    assert model._param_group("detector.head.layers.0.weight") == "spatial"
+    losses, _ = model(tiny_batch(model))
+    expected = losses["loss_cap"] + 3.0 * (losses["loss_box"] + losses["loss_corner"])
+    assert torch.allclose(losses["loss"], expected)
+    assert len(model.generate(tiny_batch(model))[0]["boxes"]) == 4
+
+
+def test_criterion_refuses_a_loss_it_has_no_weight_for():
+    c = Criterion(2.0, "joint", 0.0, ("loss_box",))
+    with pytest.raises(KeyError, match="loss_act"):
+        c({"loss_cap": torch.tensor(1.0), "loss_box": torch.tensor(1.0), "loss_act": torch.tensor(1.0)})
+
+
+def test_criterion_weights_come_from_the_detectors_terms():
+    paper = tiny_model()
+    assert paper.criterion.weights() == {"loss_cap": 1.0, "loss_act": 2.0, "loss_box": 2.0}
+    giou = tiny_model(loss={"giou_weight": 0.5})
+    assert giou.criterion.weights()["loss_giou"] == pytest.approx(1.0)
+    mlp = tiny_model(detector={"type": "mlp"})
+    assert set(mlp.criterion.weights()) == {"loss_cap", "loss_box"}
+    assert tiny_model(detector={"type": "llm_numeric"}).criterion.weights() == {"loss_cap": 1.0}
