@@ -68,6 +68,7 @@ model:
       warmup_steps: 0
       min_lr_ratio: 0.0
     generation:
-      max_new_tokens: 64
+      max_new_tokens: null      # max_caption_tokens + the box sentence (benchmarks/answer_lengths.py)
+      max_caption_tokens: 72    # the longest official ROLISP caption is 56 Llama-like tokens (+25 %)
       num_beams: 1
       do_sample: false

@@ -229,6 +229,16 @@ class TextProcessor:
             "gen_attention_mask": gen_attn,
         }
 
+    def box_tokens(self) -> int:
+        """Tokens the box sentence adds to an answer (0 when a detector head gives the box). Its
+        length is the same for every box: 3 decimals a coordinate, or one bin token each."""
+        if self.box_text is None:
+            return 0
+        plain = self.tokenizer("the ego car may move straight ahead.", add_special_tokens=False)["input_ids"]
+        boxed = self.tokenizer(self.box_text.append("the ego car may move straight ahead.", [0.123, 0.456, 0.789, 1.0]),
+                               add_special_tokens=False)["input_ids"]
+        return len(boxed) - len(plain)
+
     # -- decoding ---------------------------------------------------------------------------
     def decode(self, token_ids: Sequence[int] | torch.Tensor) -> tuple[str, list[float] | None]:
         """Decode generated answer tokens (after the prompt) into (caption, box or None).

@@ -1,5 +1,6 @@
-# BLIP-2-like baseline (Tables sota, applied): image only, Q-Former (trainable) + linear projection,
-# no spatial perception stream. "+SPS": `--model.init_args.spatial.enabled=true`.
+# BLIP-2 baseline (Tables sota, applied): image only, BLIP-2's Q-Former (trainable, as in BLIP-2's
+# fine-tuning) + its language projection, no spatial perception stream. Weights: the folders of
+# `python -m hilmd.checkpoints convert --base blip2`. "+SPS": `--model.init_args.spatial.enabled=true`.
 model:
   init_args:
     vision:

@@ -1,6 +1,9 @@
-# InstructBLIP-like baseline (Tables sota, applied, shikrard): image only, instruction-aware Q-Former
-# (the prompt joins the queries; needs a Q-Former config/checkpoint with use_qformer_text_input)
-# + linear, no spatial perception stream. "+SPS": `--model.init_args.spatial.enabled=true`.
+# InstructBLIP baseline (Tables sota, applied, shikrard): image only, an instruction-aware Q-Former
+# (transformers InstructBlipQFormerModel: the prompt, tokenized by the Q-Former's own tokenizer and
+# embedded by its own BERT embeddings, joins the query tokens in its self-attention; the converted
+# folder of `python -m hilmd.checkpoints convert --base instructblip` holds both) + its language
+# projection, no spatial perception stream. The Q-Former trains, as in InstructBLIP's instruction
+# tuning. "+SPS": `--model.init_args.spatial.enabled=true`.
 model:
   init_args:
     vision:

@@ -175,6 +175,8 @@ class HiLMD(L.LightningModule):
         box_text = det_spec.box_text(detector) if det_spec.box_text is not None else None
         self.text_processor = TextProcessor(tokenizer, self.num_visual_tokens, prompt.text, prompt.template,
                                             box_text, prompt.max_answer_tokens)
+        if generation.max_new_tokens is None:     # the caption's budget + the box sentence's, in this tokenizer
+            generation.max_new_tokens = generation.max_caption_tokens + self.text_processor.box_tokens()
         self.llm.extend_vocab(len(tokenizer))
         if det_spec.trains_added_tokens and box_text is not None and box_text.extra_tokens():
             first_new = tokenizer.convert_tokens_to_ids(box_text.extra_tokens()[0])
