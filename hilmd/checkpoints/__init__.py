@@ -51,6 +51,9 @@ def plan(base: str, *, eva_vit=None, qformer=None, minigpt4=None, video_llama=No
         raise CheckpointError(f"--base {base} takes {' '.join(f'{k} FILE' for k in needs[base])}"
                               + (f" [{' '.join(optional[base])} FOLDER]" if optional[base] else "")
                               + (f"; missing {absent}" if absent else "") + (f"; not for this base: {extra}" if extra else ""))
+    for role in needs[base]:  # every input is there before any GB-sized file is read
+        if role != "--hf" and not Path(given[role]).is_file():
+            raise CheckpointError(f"{role}: no such file {given[role]}")
     arch = {"vit_layers": vit_layers, "vit_heads": vit_heads, "qformer_heads": qformer_heads}
     if base in ("blip2", "instructblip"):
         if any(v is not None for v in arch.values()):

@@ -1,0 +1,166 @@
+"""Bad inputs to ``python -m hilmd.checkpoints convert``: each error names the file (and key), and no
+output folder is left behind, half-written or not."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from checkpoints_helpers import (
+    blip2_stage1_checkpoint,
+    eva_vit_state,
+    minigpt4_checkpoint,
+    video_llama_checkpoint,
+)
+
+from hilmd.checkpoints import CheckpointError, convert
+from hilmd.checkpoints.__main__ import main
+
+ARCH = {"vit_layers": 2, "vit_heads": 4, "qformer_heads": 4}
+ARCH_ARGS = ["--vit-layers", "2", "--vit-heads", "4", "--qformer-heads", "4"]
+
+
+@pytest.fixture
+def files(tmp_path):
+    paths = {"eva": tmp_path / "eva_vit_g.pth", "stage1": tmp_path / "blip2_pretrained_flant5xxl.pth",
+             "minigpt4": tmp_path / "pretrained_minigpt4.pth", "video": tmp_path / "finetune-vicuna7b-v2.pth"}
+    torch.save(eva_vit_state(), paths["eva"])
+    torch.save(blip2_stage1_checkpoint(), paths["stage1"])
+    torch.save(minigpt4_checkpoint(), paths["minigpt4"])
+    torch.save(video_llama_checkpoint(), paths["video"])
+    return paths
+
+
+def _minigpt4(files, out, **override):
+    kw = {"eva_vit": files["eva"], "qformer": files["stage1"], "minigpt4": files["minigpt4"]} | override
+    return convert("minigpt4", out, echo=lambda *_: None, **ARCH, **kw)
+
+
+def _nothing_written(out):
+    assert not out.exists() and not out.with_name(out.name + ".tmp").exists()
+
+
+def test_wrong_base_files_are_named(files, tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(CheckpointError, match=r"--minigpt4 .*finetune-vicuna7b-v2.pth: .*Video-LLaMA.*--base video_llama"):
+        _minigpt4(files, out, minigpt4=files["video"])
+    with pytest.raises(CheckpointError, match=r"--qformer .*pretrained_minigpt4.pth: expected BLIP-2's stage-1"):
+        _minigpt4(files, out, qformer=files["minigpt4"])
+    with pytest.raises(CheckpointError, match=r"--eva-vit .*blip2_pretrained_flant5xxl.pth: .*--qformer"):
+        _minigpt4(files, out, eva_vit=files["stage1"])
+    with pytest.raises(CheckpointError, match=r"--video-llama .*pretrained_minigpt4.pth: .*MiniGPT-4"):
+        convert("video_llama", out, eva_vit=files["eva"], qformer=files["stage1"], video_llama=files["minigpt4"],
+                echo=lambda *_: None, **ARCH)
+    audio_only = tmp_path / "audio.pth"
+    ckpt = video_llama_checkpoint()
+    ckpt["model"] = {k: v for k, v in ckpt["model"].items() if k.startswith("audio_")}
+    torch.save(ckpt, audio_only)
+    with pytest.raises(CheckpointError, match=r"audio.pth: .*audio-branch"):
+        convert("video_llama", out, eva_vit=files["eva"], qformer=files["stage1"], video_llama=audio_only,
+                echo=lambda *_: None, **ARCH)
+    with pytest.raises(CheckpointError, match=r"--base blip2 takes --hf FILE; missing \['--hf'\]; not for this base"):
+        convert("blip2", out, eva_vit=files["eva"], echo=lambda *_: None)
+    _nothing_written(out)
+
+
+def test_truncated_and_absent_files_are_named(files, tmp_path):
+    out = tmp_path / "out"
+    data = files["eva"].read_bytes()
+    files["eva"].write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match=r"--eva-vit .*eva_vit_g.pth: not a readable PyTorch checkpoint"):
+        _minigpt4(files, out)
+    torch.save(eva_vit_state(), files["eva"])
+    with pytest.raises(CheckpointError, match=r"--qformer: no such file .*nowhere.pth"):
+        _minigpt4(files, out, qformer=tmp_path / "nowhere.pth")
+    _nothing_written(out)
+
+
+def test_missing_tensor_names_file_and_key(files, tmp_path, capsys):
+    out = tmp_path / "out"
+    eva = eva_vit_state()
+    del eva["blocks.1.attn.v_bias"]
+    torch.save(eva, files["eva"])
+    with pytest.raises(CheckpointError, match=r"1 tensor\(s\) missing: .*eva_vit_g.pth: blocks\.1\.attn\.v_bias$"):
+        convert("minigpt4", out, eva_vit=files["eva"], qformer=files["stage1"], minigpt4=files["minigpt4"], **ARCH)
+    table = capsys.readouterr().out
+    assert "vision" in table and "missing (1)" in table
+    ckpt = minigpt4_checkpoint()
+    del ckpt["model"]["llama_proj.bias"]
+    torch.save(ckpt, files["minigpt4"])
+    torch.save(eva_vit_state(), files["eva"])
+    with pytest.raises(CheckpointError, match=r"pretrained_minigpt4.pth: llama_proj\.bias"):
+        _minigpt4(files, out)
+    torch.save(minigpt4_checkpoint(), files["minigpt4"])
+    ckpt = blip2_stage1_checkpoint()
+    del ckpt["model"]["Qformer.bert.encoder.layer.2.crossattention.self.value.bias"]
+    torch.save(ckpt, files["stage1"])
+    with pytest.raises(CheckpointError,
+                       match=r"blip2_pretrained_flant5xxl.pth: Qformer\.bert\.encoder\.layer\.2\.crossattention\.self\.value\.bias"):
+        _minigpt4(files, out)
+    _nothing_written(out)
+
+
+def test_shape_mismatch_names_file_and_key(files, tmp_path):
+    out = tmp_path / "out"
+    ckpt = blip2_stage1_checkpoint()
+    ckpt["model"]["ln_vision.weight"] = torch.ones(33)
+    torch.save(ckpt, files["stage1"])
+    with pytest.raises(CheckpointError, match=r"blip2_pretrained_flant5xxl.pth: ln_vision\.weight \(33,\) does not fit "
+                                              r"vision\.post_layernorm\.weight of shape \(32,\)"):
+        _minigpt4(files, out)
+    torch.save(blip2_stage1_checkpoint(), files["stage1"])
+    ckpt = minigpt4_checkpoint()
+    ckpt["model"]["llama_proj.weight"] = torch.zeros(20, 25)
+    torch.save(ckpt, files["minigpt4"])
+    with pytest.raises(CheckpointError, match=r"pretrained_minigpt4.pth: llama_proj\.weight \(20, 25\) does not fit"):
+        _minigpt4(files, out)
+    torch.save(minigpt4_checkpoint(), files["minigpt4"])
+    eva = eva_vit_state()
+    eva["blocks.1.mlp.fc1.weight"] = torch.zeros(50, 32)
+    torch.save(eva, files["eva"])
+    with pytest.raises(CheckpointError, match=r"eva_vit_g.pth: visual_encoder\.blocks\.1\.mlp\.fc1\.weight \(50, 32\)"):
+        _minigpt4(files, out)
+    _nothing_written(out)
+
+
+def test_failure_while_writing_leaves_nothing(files, tmp_path, monkeypatch):
+    import hilmd.checkpoints.common as common
+
+    out = tmp_path / "out"
+    real = common.save_part
+    calls = []
+
+    def failing(part, root, dtype=None):
+        calls.append(part.folder)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return real(part, root, dtype)
+
+    monkeypatch.setattr(common, "save_part", failing)
+    with pytest.raises(OSError, match="disk full"):
+        _minigpt4(files, out)
+    _nothing_written(out)
+    monkeypatch.setattr(common, "save_part", real)
+    _minigpt4(files, out)
+    with pytest.raises(CheckpointError, match="exists; pass --force"):
+        _minigpt4(files, out)
+    _minigpt4(files, out, force=True)
+    assert (out / "vision" / "config.json").is_file() and not out.with_name("out.old").exists()
+
+
+def test_cli_prints_the_count_table_and_fails_cleanly(files, tmp_path, capsys):
+    out = tmp_path / "ckpt"
+    rc = main(["convert", "--base", "minigpt4", "--eva-vit", str(files["eva"]), "--qformer", str(files["stage1"]),
+               "--minigpt4", str(files["minigpt4"]), "--out", str(out), "--dtype", "float16", *ARCH_ARGS])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    assert printed.splitlines()[1].split() == ["group", "loaded", "ignored", "missing"]
+    rows = {line.split()[0]: line.split()[1:] for line in printed.splitlines()[3:6]}
+    assert rows == {"vision": ["32", "13", "0"], "qformer": ["86", "40", "0"], "projection": ["3", "0", "0"]}
+    from transformers import Blip2VisionModel
+
+    assert Blip2VisionModel.from_pretrained(out / "vision").dtype == torch.float16
+    rc = main(["convert", "--base", "minigpt4", "--eva-vit", str(files["stage1"]), "--qformer", str(files["stage1"]),
+               "--minigpt4", str(files["minigpt4"]), "--out", str(tmp_path / "bad"), *ARCH_ARGS])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error: --eva-vit") and "blip2_pretrained_flant5xxl.pth" in err
+    _nothing_written(tmp_path / "bad")
