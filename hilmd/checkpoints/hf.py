@@ -80,13 +80,22 @@ def _group(key: str) -> str:
 def _save_tokenizer(src: Path, what: str):
     from transformers import AutoTokenizer
 
-    if not src.is_dir() or not any(src.glob("tokenizer*")) and not any(src.glob("vocab*")):
+    if not src.is_dir() or not (any(src.glob("tokenizer*")) or any(src.glob("vocab*"))):
         raise CheckpointError(f"--hf {src}: no {what} files (tokenizer.json / tokenizer_config.json / vocab)")
     try:
         tok = AutoTokenizer.from_pretrained(src)
     except (OSError, ValueError) as e:
         raise CheckpointError(f"--hf {src}: the {what} does not load: {e}") from e
     return tok.save_pretrained
+
+
+class _ModulePart(Part):
+    """A part saved from a live module (the LLM: its own save_pretrained handles tied weights)."""
+
+    def __init__(self, folder: str, module: torch.nn.Module, save_extra):
+        super().__init__(folder, type(module), module.config, {}, save_extra=save_extra)
+        self.module = module
+        self.state = dict(module.state_dict())
 
 
 def plan_hf(base: str, folder: str | Path) -> Plan:
@@ -131,12 +140,3 @@ def plan_hf(base: str, folder: str | Path) -> Plan:
              "llm": {"pretrained": "DIR/llm"}}
     return Plan(base, [vision, qformer, llm], report, {"--hf": folder}, paths,
                 {"source_class": type(model).__name__})
-
-
-class _ModulePart(Part):
-    """A part saved from a live module (the LLM: its own save_pretrained handles tied weights)."""
-
-    def __init__(self, folder: str, module: torch.nn.Module, save_extra):
-        super().__init__(folder, type(module), module.config, {}, save_extra=save_extra)
-        self.module = module
-        self.state = dict(module.state_dict())

@@ -37,11 +37,14 @@ is left out, as MiniGPT-4 and Video-LLaMA drop it.
 
 from __future__ import annotations
 
+import json
 import re
+from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
-from .common import CheckpointError, Namespace, Rule, Source
+from .common import CheckpointError, Namespace, Part, Rule, Source, build_state, expected_state
 
 VIT = "visual_encoder."
 LN_VISION_EPS = 1e-5  # BLIP-2's ln_vision: torch's LayerNorm default
@@ -263,7 +266,7 @@ def expect_kind(src: Source, kind: str) -> None:
         )
 
 
-def home_of(sources: dict[str, Source], owner) -> callable:
+def home_of(sources: dict[str, Source], owner: Callable[[str], str]) -> Callable[[str], str]:
     """``home(key)``: 'FILE: KEY-IN-FILE' for a missing source key (``owner(key)`` -> role)."""
     def home(key: str) -> str:
         role = owner(key)
@@ -281,8 +284,6 @@ STAGE2_LLM = ("qformer", r"(?:t5_proj|opt_proj|t5_model|opt_model)\.",
 
 def projection_state(group: str, names: Namespace, spec: dict[str, tuple[str, tuple]], report, used, home):
     """``hilmd_projection.safetensors``: output name -> (source key, expected shape)."""
-    from .common import build_state
-
     expected = {dst: torch.Size(shape) for dst, (_, shape) in spec.items()}
     return build_state(group, expected, lambda d: Rule((spec[d][0],)), names, report, used, home)
 
@@ -291,14 +292,10 @@ def llm_hidden_size(llm: str | None, proj_out: int, proj_file: str) -> dict:
     """Checks a recorded ``--llm`` folder against the projection's output width."""
     if llm is None:
         return {}
-    from pathlib import Path
-
     folder = Path(llm)
     cfg_file = folder / "config.json"
     if not cfg_file.is_file():
         raise CheckpointError(f"--llm {folder}: no config.json (a Hugging Face causal LM folder is expected)")
-    import json
-
     cfg = json.loads(cfg_file.read_text())
     hidden = cfg.get("hidden_size", cfg.get("text_config", {}).get("hidden_size"))
     if hidden != proj_out:
@@ -313,8 +310,6 @@ def image_parts(names: Namespace, report, used: set[str], home, eva_file: str, q
     """The ViT (``vision/``) and the image Q-Former's config and state, shared by MiniGPT-4 and
     Video-LLaMA (both build BLIP-2's image tower the same way)."""
     from transformers import Blip2QFormerModel, Blip2VisionModel
-
-    from .common import Part, build_state, expected_state
 
     vcfg = vision_config(names, eva_file, vit_layers, vit_heads)
     vstate = build_state("vision", expected_state(Blip2VisionModel, vcfg), vision_rule, names, report, used, home)
