@@ -117,7 +117,7 @@ def test_shape_mismatch_names_file_and_key(files, tmp_path):
     eva = eva_vit_state()
     eva["blocks.1.mlp.fc1.weight"] = torch.zeros(50, 32)
     torch.save(eva, files["eva"])
-    with pytest.raises(CheckpointError, match=r"eva_vit_g.pth: visual_encoder\.blocks\.1\.mlp\.fc1\.weight \(50, 32\)"):
+    with pytest.raises(CheckpointError, match=r"eva_vit_g.pth: blocks\.1\.mlp\.fc1\.weight \(50, 32\) does not fit vision\.encoder"):
         _minigpt4(files, out)
     _nothing_written(out)
 

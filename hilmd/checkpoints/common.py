@@ -246,12 +246,14 @@ def build_state(group: str, expected: dict[str, torch.Size], rule_for: Callable[
                 report.miss(group, home(s))
             continue
         tensors = [names[s][1] for s in rule.srcs]
-        out = rule.fn(*tensors) if rule.fn is not None else tensors[0]
+        got = "; ".join(f"{home(s)} {tuple(names[s][1].shape)}" for s in rule.srcs)
+        try:
+            out = rule.fn(*tensors) if rule.fn is not None else tensors[0]
+        except RuntimeError as e:
+            raise CheckpointError(f"{got}: cannot be combined into {group}.{dst} ({e})") from e
         if tuple(out.shape) != tuple(shape):
-            src = rule.srcs[0]
-            got = ", ".join(f"{s} {tuple(names[s][1].shape)}" for s in rule.srcs)
             raise CheckpointError(
-                f"{names[src][0].path}: {got} does not fit {group}.{dst} of shape {tuple(shape)} "
+                f"{got} does not fit {group}.{dst} of shape {tuple(shape)} "
                 f"(the config inferred from the files' other tensors)"
             )
         state[dst] = out
