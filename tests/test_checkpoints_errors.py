@@ -164,3 +164,16 @@ def test_cli_prints_the_count_table_and_fails_cleanly(files, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: --eva-vit") and "blip2_pretrained_flant5xxl.pth" in err
     _nothing_written(tmp_path / "bad")
+
+
+def test_module_entry_point(files, tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "hilmd.checkpoints", "convert", "--base", "video_llama",
+                        "--eva-vit", str(files["eva"]), "--qformer", str(files["stage1"]),
+                        "--video-llama", str(files["video"]), "--out", str(tmp_path / "v"), *ARCH_ARGS],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "video_qformer" in r.stdout and "audio" in r.stdout
+    assert (tmp_path / "v" / "video_qformer" / "hilmd_projection.safetensors").is_file()
