@@ -314,7 +314,12 @@ class VideoQFormerProjection(nn.Module):
         file = str(Path(folder) / EXTRA_FILE)
         state = load_extra(folder, ["query_tokens", "frame_position_embedding", "proj.weight", "proj.bias"])
         _copy(self.video_query_tokens, state["query_tokens"], file, "query_tokens")
-        _copy(self.frame_position.weight, state["frame_position_embedding"], file, "frame_position_embedding")
+        pos = state["frame_position_embedding"]
+        if pos.ndim == 2 and pos.shape[1] == self.frame_position.embedding_dim and pos.shape[0] != self.frame_position.num_embeddings:
+            if pos.shape[0] < self.num_frames:
+                raise ValueError(f"{file}: frame_position_embedding has {pos.shape[0]} positions, the clip {self.num_frames} frames")
+            self.frame_position = nn.Embedding(pos.shape[0], pos.shape[1])     # the release's table size (32)
+        _copy(self.frame_position.weight, pos, file, "frame_position_embedding")
         _copy(self.proj.weight, state["proj.weight"], file, "proj.weight")
         _copy(self.proj.bias, state["proj.bias"], file, "proj.bias")
 
