@@ -8,7 +8,12 @@ import pytest
 import torch
 import yaml
 from checkpoints_helpers import TINY as REL
-from checkpoints_helpers import blip2_stage1_checkpoint, eva_vit_state, minigpt4_checkpoint, video_llama_checkpoint
+from checkpoints_helpers import (
+    blip2_stage1_checkpoint,
+    eva_vit_state,
+    minigpt4_checkpoint,
+    video_llama_checkpoint,
+)
 
 from hilmd.checkpoints import convert
 from tests.model_helpers import tiny_batch, tiny_model
