@@ -44,8 +44,8 @@ model:
       config: null
       tokenizer: null
       training: frozen
-      lora_r: 8
-      lora_alpha: 16
+      lora_r: 16                  # Table training: 8.39M LoRA weights on Vicuna-7B (paper: 8.9M; docs/paper_scale.md)
+      lora_alpha: 32
       lora_dropout: 0.05
       lora_target_modules: [q_proj, v_proj]
       dtype: float16

@@ -211,3 +211,23 @@ def test_every_frozen_module_is_in_eval_mode_in_training(base):
     assert not any(x.training for x in m.llm.model.modules())
     if getattr(m.projection, "frozen", False):
         assert not m.projection.qformer.training
+
+
+def test_lora_at_paper_size_is_the_configured_rank_on_vicuna_7b():
+    """Table training: LoRA's trainable weights at Vicuna-7B shapes (meta device, no weights)."""
+    import yaml
+
+    from hilmd.model.llm import LanguageModel, build_causal_lm
+
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/hilmd.yaml").read_text())
+    llm = cfg["model"]["init_args"]["llm"]
+    vicuna = {"model_type": "llama", "hidden_size": 4096, "intermediate_size": 11008, "num_hidden_layers": 32,
+              "num_attention_heads": 32, "num_key_value_heads": 32, "vocab_size": 32000}
+    with torch.device("meta"):
+        lm = LanguageModel(build_causal_lm(vicuna), None, "lora", llm["lora_r"], llm["lora_alpha"],
+                           llm["lora_dropout"], llm["lora_target_modules"])
+        lm.apply_training_mode()
+    lora = sum(p.numel() for n, p in lm.named_parameters() if "lora_" in n and p.requires_grad)
+    assert (llm["lora_r"], llm["lora_target_modules"]) == (16, ["q_proj", "v_proj"])
+    assert lora == 32 * 2 * 16 * (4096 + 4096) == 8_388_608          # the paper: 115.7M - 106.8M = 8.9M
+    assert abs(lora - 8.9e6) / 8.9e6 < 0.06

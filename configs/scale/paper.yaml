@@ -11,6 +11,9 @@ data:
     num_workers: 8
 # The trainer is configs/trainer/ddp.yaml's (tests/test_configs.py keeps the two equal).
 trainer:
+  # The paper gives no training length. 10 epochs = 1,860 optimizer steps at the global batch of 64
+  # over the 11,872 training clips; the cosine schedule spans them (docs/paper_scale.md says why).
+  max_epochs: 10
   accelerator: gpu
   devices: 8
   num_nodes: 1

@@ -9,6 +9,9 @@
 # * ViT activation checkpointing is a model key: model.init_args.vision.gradient_checkpointing: true
 #   (see docs/profile.md: the baseline at >= 448^2 needs it on a 32 GB card).
 trainer:
+  # The paper gives no training length. 10 epochs = 1,860 optimizer steps at the global batch of 64
+  # over the 11,872 training clips; the cosine schedule spans them (docs/paper_scale.md says why).
+  max_epochs: 10
   accelerator: gpu
   devices: 8
   num_nodes: 1
