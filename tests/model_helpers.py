@@ -3,26 +3,26 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import torch
+import yaml
 
 from hilmd.model import HiLMD
 
-TINY = {
-    "vision": {"config": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 4,
-                          "num_attention_heads": 2, "image_size": 32, "patch_size": 8},
-               "num_frames": 3, "st_adapter_dim": 8, "pool_tokens": 4},
-    "spatial": {"config": {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}, "dim": 16, "num_heads": 2,
-                "num_p_adapters": 2},
-    "projection": {"num_query_tokens": 4,
-                   "config": {"hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2,
-                              "intermediate_size": 32}},
-    "llm": {"config": {"model_type": "llama", "hidden_size": 32, "intermediate_size": 64,
-                       "num_hidden_layers": 2, "num_attention_heads": 2, "num_key_value_heads": 2,
-                       "max_position_embeddings": 256}, "lora_r": 2, "lora_alpha": 4},
-    "detector": {"dim": 16, "num_heads": 2, "num_bins": 32},
-    "generation": {"max_new_tokens": 8},
-}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _smoke_model() -> dict:
+    """The smoke scale's model settings (configs/scale/smoke.yaml): the one source of the tiny sizes."""
+    return yaml.safe_load((ROOT / "configs/scale/smoke.yaml").read_text())["model"]["init_args"]
+
+
+# The smoke scale's sizes, with 3 frames and 2 P-Adapters (the unit tests' own choice: fewer frames
+# make the temporal tests cheap, 2 adapters over 4 blocks leave blocks without one).
+TINY = _smoke_model()
+TINY["vision"]["num_frames"] = 3
+TINY["spatial"]["num_p_adapters"] = 2
 
 CAPTIONS = [
     "there is a pedestrian crossing the road. The ego car may move straight ahead. Please need to halt.",

@@ -86,9 +86,9 @@ def test_loading_a_checkpoint_of_another_config_names_the_keys():
 def test_configs_build_through_lightning_cli(base):
     from lightning.pytorch.cli import LightningCLI
 
-    files = ["configs/hilmd.yaml"] + ([f"configs/base/{base}.yaml"] if base else []) + ["configs/model/smoke.yaml"]
+    files = ["configs/hilmd.yaml"] + ([f"configs/base/{base}.yaml"] if base else []) + ["configs/scale/smoke.yaml"]
     args = [a for f in files for a in ("--config", f)]
-    cli = LightningCLI(L.LightningModule, subclass_mode_model=True, run=False, args=args,
+    cli = LightningCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True, subclass_mode_data=True, run=False, args=args,
                        save_config_callback=None, trainer_defaults={"logger": False})
     m = cli.model
     assert isinstance(m, HiLMD)

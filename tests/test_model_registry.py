@@ -52,10 +52,10 @@ def test_cli_refuses_a_wrong_choice_with_the_allowed_list(capsys):
     from lightning.pytorch.cli import LightningCLI
 
     root = Path(__file__).resolve().parents[1]
-    args = ["--config", str(root / "configs/hilmd.yaml"), "--config", str(root / "configs/model/smoke.yaml"),
+    args = ["--config", str(root / "configs/hilmd.yaml"), "--config", str(root / "configs/scale/smoke.yaml"),
             "--model.init_args.detector.type=yolo"]
     with pytest.raises(SystemExit):
-        LightningCLI(L.LightningModule, subclass_mode_model=True, run=False, args=args,
+        LightningCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True, subclass_mode_data=True, run=False, args=args,
                      save_config_callback=None, trainer_defaults={"logger": False})
     msg = capsys.readouterr().err
     assert "yolo" in msg

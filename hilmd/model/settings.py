@@ -83,8 +83,8 @@ class LLMSettings:
     config: dict | None = None                  # kwargs of a random AutoConfig (model_type, sizes)
     tokenizer: str | None = None                # local path; null: pretrained's, else the built-in one
     training: Literal["frozen", "lora"] = "frozen"  # text_decoder always trains fully
-    lora_r: int = 8
-    lora_alpha: int = 16
+    lora_r: int = 16                            # Table training: 8.39M on Vicuna-7B (docs/paper_scale.md)
+    lora_alpha: int = 32
     lora_dropout: float = 0.05
     lora_target_modules: list[str] = field(default_factory=lambda: ["q_proj", "v_proj"])
     dtype: str | None = None                    # e.g. bfloat16 for a 7B LLM on GPU
