@@ -16,6 +16,7 @@ from checkpoints_helpers import (
 )
 
 from hilmd.checkpoints import convert
+from test_checkpoints_hf import blip2_folder, instructblip_folder  # noqa: F401 (fixtures)
 from tests.model_helpers import tiny_batch, tiny_model
 
 ARCH = {"vit_layers": 2, "vit_heads": 4, "qformer_heads": 4}
@@ -88,3 +89,35 @@ def test_video_llama_base_holds_both_qformers_of_its_release(files, tmp_path):
     assert all(x.requires_grad for x in p.video_qformer.parameters())
     losses, _ = m(tiny_batch(m))
     assert torch.isfinite(losses["loss"])
+
+
+def _hf_base_model(out, instruct: bool):
+    init = yaml.safe_load((out / "hilmd_paths.yaml").read_text())["model"]["init_args"]
+    return tiny_model(
+        vision={"kind": "blip2", "config": None, "pool_tokens": None, "st_adapter": False} | init["vision"],
+        spatial={"enabled": False},
+        projection={"type": "qformer", "config": None, "num_query_tokens": 4, "frozen": False,
+                    "instruction_aware": instruct} | init["projection"],
+        llm={"config": None, "tokenizer": None} | init["llm"])
+
+
+@pytest.mark.parametrize("base", ["blip2", "instructblip"])
+def test_hilmd_visual_tokens_equal_transformers_own_blip2_and_instructblip(base, request):
+    """Z_v of our model on the converted folders = the reference implementation's language-model
+    inputs (transformers' Blip2 / InstructBlip ``get_image_features``) on the same frame."""
+    reference, folder = request.getfixturevalue(f"{base}_folder")
+    out = convert(base, folder.parent / f"{base}-converted", hf=folder, echo=lambda *_: None)
+    m = _hf_base_model(out, base == "instructblip").eval()
+    batch = tiny_batch(m)
+    frame = batch["video"][:, -1]
+    pixels = (frame - m.vision.mean) / m.vision.std
+    with torch.no_grad():
+        z_v, _ = m.encode_visual(batch)
+        if base == "blip2":
+            want = reference.get_image_features(pixel_values=pixels).pooler_output
+        else:
+            tok = m.projection.tokenizer(batch["prompt"], padding="longest", return_tensors="pt")
+            want = reference.get_image_features(pixel_values=pixels, qformer_input_ids=tok["input_ids"],
+                                                qformer_attention_mask=tok["attention_mask"]).pooler_output
+    assert z_v.shape == want.shape
+    assert (z_v - want).abs().max() < 1e-5
