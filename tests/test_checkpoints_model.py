@@ -14,9 +14,9 @@ from checkpoints_helpers import (
     minigpt4_checkpoint,
     video_llama_checkpoint,
 )
+from test_checkpoints_hf import blip2_folder, instructblip_folder  # noqa: F401 (fixtures)
 
 from hilmd.checkpoints import convert
-from test_checkpoints_hf import blip2_folder, instructblip_folder  # noqa: F401 (fixtures)
 from tests.model_helpers import tiny_batch, tiny_model
 
 ARCH = {"vit_layers": 2, "vit_heads": 4, "qformer_heads": 4}
