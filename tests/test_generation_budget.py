@@ -44,3 +44,15 @@ def test_answer_lengths_benchmark_measures_each_form(tmp_path, capsys):
     # the proxy splits digits: the numeric box sentence holds at least its 4 x 4 digits
     wp = out["digit-split wordpiece"]
     assert wp["caption + numeric box"]["max"] - wp["caption"]["max"] >= 16
+
+
+def test_resolving_the_budget_never_changes_the_callers_settings():
+    from hilmd.model.settings import GenerationSettings
+
+    g = GenerationSettings(max_new_tokens=None, max_caption_tokens=30)
+    from hilmd.model import HiLMD
+    from tests.model_helpers import tiny_settings
+
+    m = HiLMD(**(tiny_settings(detector={"type": "llm_numeric"}) | {"generation": g}))
+    assert g.max_new_tokens is None and m.settings["generation"].max_new_tokens > 30
+    assert GenerationSettings().max_new_tokens is None

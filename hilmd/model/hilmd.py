@@ -37,7 +37,7 @@ import json
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, fields, is_dataclass
+from dataclasses import asdict, fields, is_dataclass, replace
 from typing import Literal, get_args, get_origin, get_type_hints
 
 import lightning as L
@@ -75,7 +75,7 @@ def _as(cls, value):
     if value is None:
         return cls()
     if isinstance(value, cls):
-        out = value
+        out = replace(value)          # a copy: HiLMD resolves some fields (max_new_tokens) in place
     elif is_dataclass(value):
         out = cls(**asdict(value))
     elif isinstance(value, Mapping):
