@@ -74,7 +74,7 @@ class Stage0Recipe:
     # uniformly, as tiny-v3 does). ``benchmarks/stage0_reading.py`` measures what they change:
     # with ``answer``, (4, 4, 1) and 600 steps the LM names the risk right from the scene's text
     # description for 65 % of held-out clips instead of 18 % (prior 16 %), from the visual tokens
-    # 13 % instead of 11 %, and the fine-tuned captions do not change (docs/results_notes.md).
+    # 13 % instead of 11 %, and the fine-tuned captions do not change (docs/log.md).
     # ``python -m hilmd.artifacts --set llm_loss=answer --set 'llm_mix=[4,4,1]' --set llm_steps=600``.
     llm_loss: str = "all"            # all | answer
     llm_mix: tuple = (1, 1, 1)
