@@ -11,8 +11,9 @@ and, at the end, the validation mIoU and the spread of the predicted boxes (a de
 collapsed to a constant box has a spread near 0; the ground truth's is ~0.15).
 
 What it answers (docs/results.md; the measurements: docs/log.md, "tiny-v2 → tiny-v3"): whether
-the detector head can learn boxes in a few hundred CPU steps when the identity of the risk object is given, and which of its design choices
-(reference point, GIoU, the query's source, HR size, learning rate) decides that.
+the detector head can learn boxes in a few hundred CPU steps when the identity of the risk object
+is given, and which of its design choices (reference point, GIoU, the query's source, HR size,
+learning rate) decides that.
 """
 
 from __future__ import annotations
