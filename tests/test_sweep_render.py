@@ -43,6 +43,56 @@ def test_kendall_tau_b_undefined_and_errors():
         kendall_tau_b([1, 2], [1])
 
 
+def _tau_b_by_pairs(x, y):
+    """Kendall's tau-b counted pair by pair (the formula; the reference for scipy's)."""
+    from collections import Counter
+
+    n = len(x)
+    sign = lambda v: (v > 0) - (v < 0)  # noqa: E731
+    s = sum(sign(x[i] - x[j]) * sign(y[i] - y[j]) for i in range(n) for j in range(i + 1, n))
+    n0 = n * (n - 1) / 2
+    ties = lambda v: sum(t * (t - 1) / 2 for t in Counter(v).values())  # noqa: E731
+    return s / math.sqrt((n0 - ties(x)) * (n0 - ties(y)))
+
+
+def test_kendall_tau_b_is_scipys_and_matches_the_pair_count():
+    import random
+
+    from scipy.stats import kendalltau
+
+    rng = random.Random(0)
+    for _ in range(50):
+        n = rng.randint(2, 9)
+        x = [rng.choice([50.0, 51.5, 52.0, 53.3]) for _ in range(n)]   # ties on purpose
+        y = [rng.randint(0, 4) * 1.0 for _ in range(n)]
+        if len(set(x)) < 2 or len(set(y)) < 2:
+            assert kendall_tau_b(x, y) is None
+            continue
+        assert kendall_tau_b(x, y) == pytest.approx(_tau_b_by_pairs(x, y), abs=1e-12)
+        assert kendall_tau_b(x, y) == pytest.approx(kendalltau(x, y, variant="b").statistic, abs=1e-12)
+
+
+def test_kendall_tau_b_float_noise_is_a_constant_column():
+    """A column of 0.0 up to 1e-14 of noise has no ordering (not 'disagrees')."""
+    paper = [10.0, 20.0, 30.0, 40.0]
+    noise = [0.0, 1e-14, -2e-15, 3e-15]
+    assert kendall_tau_b(paper, noise) is None
+    # noise on top of real values ties the noisy pair instead of ordering it
+    assert kendall_tau_b([1.0, 2.0, 3.0], [5.0, 5.0 + 1e-13, 6.0]) == pytest.approx(
+        _tau_b_by_pairs([1.0, 2.0, 3.0], [5.0, 5.0, 6.0]))
+
+
+def test_ordering_verdict_of_a_constant_column():
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    labels = [r.label for r in sweep.rows if r.run][:4]
+    results = {lbl: [{"bleu4": 50.0 + i, "miou": [0.0, 1e-14, -1e-15, 2e-15][i]}] for i, lbl in enumerate(labels)}
+    table = build_table(sweep, results, "smoke")
+    verdicts = {o["key"]: o for o in table["ordering"]}
+    assert verdicts["miou"]["tau_b"] is None
+    assert verdicts["miou"]["verdict"] == "ours constant (no ordering)"
+    assert verdicts["bleu4"]["verdict"] != "ours constant (no ordering)"
+
+
 def test_mean_std_sample():
     m, s = mean_std([53.0, 53.5])
     assert m == 53.25 and s == pytest.approx(math.sqrt(0.125))

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from hilmd.sweeps.spec import Sweep
-from hilmd.sweeps.stats import kendall_tau_b, mean_std
+from hilmd.sweeps.stats import is_constant, kendall_tau_b, mean_std
 
 DERIVED = {"avg": ("bleu4", "miou")}  # the paper's AVG column: the mean of B4 and mIoU
 
@@ -125,8 +125,14 @@ def build_table(
             and not (row_objs.get(e["label"]) and row_objs[e["label"]].delta)
         ]
         tau = kendall_tau_b([p for p, _ in pairs], [o for _, o in pairs]) if len(pairs) >= 2 else None
-        if tau is None:
-            verdict = "not enough rows" if len(pairs) < 2 else "undefined (a side is constant)"
+        if len(pairs) < 2:
+            verdict = "not enough rows"
+        elif is_constant([o for _, o in pairs]):
+            verdict = "ours constant (no ordering)"
+        elif is_constant([p for p, _ in pairs]):
+            verdict = "paper constant (no ordering)"
+        elif tau is None:
+            verdict = "undefined"
         elif tau == 1:
             verdict = "same order"
         elif tau > 0:

@@ -1,44 +1,44 @@
-"""Kendall's tau-b and mean ± std, written out (scipy is not a dependency of this project)."""
+"""Kendall's tau-b (scipy's) and mean ± std for the sweep tables."""
 
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Sequence
+
+# Two values closer than this (relative to the column's scale) are the same number: metrics that
+# are 0.0 up to 1e-14 of float noise must read as a constant column, not as an ordering.
+REL_TOL = 1e-9
+
+
+def _snap(values: Sequence[float]) -> list[float]:
+    """Values rounded onto a grid of ``REL_TOL`` times their largest magnitude (float noise removed)."""
+    vals = [float(v) for v in values]
+    scale = max((abs(v) for v in vals), default=0.0) or 1.0
+    step = REL_TOL * scale
+    return [round(v / step) * step for v in vals]
+
+
+def is_constant(values: Sequence[float]) -> bool:
+    """All values equal up to float noise (``REL_TOL`` of the largest magnitude; 0 against 1e-14 is
+    constant)."""
+    vals = [float(v) for v in values]
+    if not vals:
+        return True
+    spread = max(vals) - min(vals)
+    return spread <= REL_TOL * max(1.0, max(abs(v) for v in vals))
 
 
 def kendall_tau_b(x: Sequence[float], y: Sequence[float]) -> float | None:
-    """Kendall's tau-b of two paired samples; ``None`` where it is undefined.
-
-    tau_b = (n_c - n_d) / sqrt((n_0 - n_1) (n_0 - n_2)), with n_0 = n(n-1)/2 pairs, n_c / n_d the
-    concordant / discordant pairs, n_1 = sum t(t-1)/2 over groups of ties in x, n_2 the same in y.
-    A pair tied in x or y is neither concordant nor discordant. Undefined (None) for fewer than two
-    pairs or when either side is constant.
-    """
+    """Kendall's tau-b of two paired samples (``scipy.stats.kendalltau``, variant b); ``None`` where
+    it is undefined: fewer than two pairs, or a side constant up to float noise."""
     if len(x) != len(y):
         raise ValueError(f"kendall_tau_b: {len(x)} != {len(y)} values")
-    n = len(x)
-    if n < 2:
+    if len(x) < 2 or is_constant(x) or is_constant(y):
         return None
-    concordant = discordant = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = _sign(x[i] - x[j]) * _sign(y[i] - y[j])
-            if s > 0:
-                concordant += 1
-            elif s < 0:
-                discordant += 1
-    n0 = n * (n - 1) / 2
-    n1 = sum(t * (t - 1) / 2 for t in Counter(x).values())
-    n2 = sum(t * (t - 1) / 2 for t in Counter(y).values())
-    denom = math.sqrt((n0 - n1) * (n0 - n2))
-    if denom == 0:
-        return None
-    return (concordant - discordant) / denom
+    from scipy.stats import kendalltau
 
-
-def _sign(v: float) -> int:
-    return (v > 0) - (v < 0)
+    tau = kendalltau(_snap(x), _snap(y), variant="b").statistic
+    return None if tau is None or math.isnan(tau) else float(tau)
 
 
 def mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
