@@ -8,7 +8,10 @@ What this CLI adds to Lightning's:
 * every run gets its own directory, ``--run_dir`` (default ``results/runs/<UTC time>-<pid>``), which
   is the trainer's ``default_root_dir``; the resolved config (``config.yaml``) and the run's record
   (``run_info.json``: git commit, package versions, seed, parameter counts) are written there, never
-  into a folder shared between runs;
+  into a folder shared between runs. No run overwrites another (``resolve_run_dir``): ``fit`` into a
+  directory that holds a run is refused unless it resumes that run (``--ckpt_path`` inside it), and
+  ``validate`` / ``test`` / ``predict`` on a training run's config write into a new
+  ``<run>/<stage>-<time>-<pid>/``;
 * loggers: a CSV logger and a W&B logger (offline by default, ``--wandb.mode``), both inside the run
   directory; the resolved config is logged to the W&B run; trainable / frozen parameter counts are
   logged with the hyperparameters;
@@ -55,12 +58,64 @@ class WandbSettings:
     tags: list[str] = field(default_factory=list)
 
 
+RUN_FILES = ("config.yaml", "run_info.json")  # a directory holding one of these holds a run
+_exported_run_dir: str | None = None  # the $HILMD_RUN_DIR this process set (for its DDP children)
+
+
+def _is_child_rank() -> bool:
+    """A DDP process other than rank 0 (Lightning's relaunch or torchrun set these)."""
+    return any(int(os.environ.get(k, "0") or 0) > 0 for k in ("LOCAL_RANK", "RANK", "NODE_RANK"))
+
+
 def default_run_dir() -> Path:
-    """A fresh run directory, shared by all ranks of one launch (through ``$HILMD_RUN_DIR``)."""
-    if os.environ.get(RUN_DIR_ENV):
-        return Path(os.environ[RUN_DIR_ENV])
+    """A fresh run directory, shared by all ranks of one launch (through ``$HILMD_RUN_DIR``).
+
+    ``$HILMD_RUN_DIR`` set by the user (or by rank 0 for its DDP children) is used as is; the value
+    this process exported for an earlier run (a second in-process run: the tuner, tests) is not."""
+    env = os.environ.get(RUN_DIR_ENV)
+    if env and (env != _exported_run_dir or _is_child_rank()):
+        return Path(env)
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     return project_root() / "results" / "runs" / f"{stamp}-{os.getpid()}"
+
+
+def holds_run(path: Path) -> bool:
+    return any((path / name).exists() for name in RUN_FILES)
+
+
+def resolve_run_dir(stage: str | None, given: str | None, ckpt_path: str | None = None) -> Path:
+    """This run's own directory; never one that another run wrote.
+
+    * ``fit``: ``given`` (or a fresh ``results/runs/<time>-<pid>``). A directory that already holds
+      a run (``config.yaml`` / ``run_info.json``) is refused, except the resume of that same run:
+      ``fit --ckpt_path`` with a checkpoint inside it.
+    * ``validate`` / ``test`` / ``predict``: ``given`` when it holds no run yet; when it does (the
+      ``run_dir`` saved in a training run's ``config.yaml`` points there), a new sub-directory
+      ``<run>/<stage>-<time>-<pid>/``, so the training run's files are never touched.
+
+    DDP children (rank > 0) take rank 0's directory from ``$HILMD_RUN_DIR``.
+    """
+    if _is_child_rank() and os.environ.get(RUN_DIR_ENV):
+        return Path(os.environ[RUN_DIR_ENV]).resolve()
+    run_dir = Path(given).resolve() if given else default_run_dir().resolve()
+    if not holds_run(run_dir):
+        return run_dir
+    found = ", ".join(n for n in RUN_FILES if (run_dir / n).exists())
+    if stage in (None, "fit"):
+        ckpt = Path(ckpt_path).resolve() if ckpt_path and ckpt_path not in ("last", "best", "hpc") else None
+        if ckpt_path == "last" or (ckpt is not None and ckpt.is_relative_to(run_dir)):
+            return run_dir   # resuming this run into its own directory
+        raise SystemExit(
+            f"error: --run_dir {run_dir} already holds another run ({found}); a run never overwrites "
+            f"another. Pass a new --run_dir (or --run_dir=null for a fresh results/runs/<time>-<pid>), "
+            f"or resume that run with fit --ckpt_path {run_dir}/checkpoints/<checkpoint>.ckpt")
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    sub = run_dir / f"{stage}-{stamp}-{os.getpid()}"
+    n = 1
+    while sub.exists():
+        n += 1
+        sub = run_dir / f"{stage}-{stamp}-{os.getpid()}-{n}"
+    return sub
 
 
 def parameter_counts(module: LightningModule) -> dict[str, int]:
@@ -171,10 +226,11 @@ class HiLMDCLI(LightningCLI):
         return self.config[self.subcommand] if self.subcommand else self.config
 
     def before_instantiate_classes(self) -> None:
+        global _exported_run_dir
         cfg = self._cfg()
-        run_dir = Path(cfg.get("run_dir") or default_run_dir()).resolve()
+        run_dir = resolve_run_dir(self.subcommand, cfg.get("run_dir"), cfg.get("ckpt_path"))
         cfg["run_dir"] = str(run_dir)
-        os.environ[RUN_DIR_ENV] = str(run_dir)  # DDP children re-launched by Lightning inherit it
+        os.environ[RUN_DIR_ENV] = _exported_run_dir = str(run_dir)  # DDP children re-launched by Lightning inherit it
         cfg["trainer"]["default_root_dir"] = str(run_dir)
         self.run_dir = run_dir
 
