@@ -58,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, wandb_api=None) -> int:
     setup_environment()
     from hilmd.sweeps import render as render_mod
-    from hilmd.sweeps.runner import collect_local, failures_local, run_sweep
+    from hilmd.sweeps.runner import collect_local, failures_local, run_sweep, sweep_lock
     from hilmd.sweeps.spec import load_sweep, sweep_files
 
     args = _parser().parse_args(argv)
@@ -82,10 +82,12 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
         )
         if args.dry_run:
             return 0
-        results = collect_local(sweep, args.out, args.scale)
-        render_mod.render(
-            sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale)
-        )
+        with sweep_lock(args.out.resolve() / sweep.name):
+            results = collect_local(sweep, args.out, args.scale)
+            failures = failures_local(sweep, args.out, args.scale)
+            for r in run.failed:   # also the cells whose directory could not take a record
+                failures.setdefault(r.cell.label, (r.error or "").strip())
+            render_mod.render(sweep, results, args.scale, args.out / sweep.name, failures)
         print(f"[sweep] table: {args.out / sweep.name / 'table.md'}")
         if run.failed:
             print(

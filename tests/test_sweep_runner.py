@@ -40,6 +40,15 @@ FAKE_CLI = textwrap.dedent(
         with open(timeline, "a") as f:
             f.write(json.dumps({"cell": run_dir.name, "event": "end", "t": time.time()}) + "\n")
     joined = " ".join(args)
+    beat = os.environ.get("FAKE_HEARTBEAT")
+    if beat:   # write forever (with a grandchild in the same process group doing the same)
+        import subprocess
+        loop = "import sys, time\nwhile True:\n    open(sys.argv[1], 'a').write('.'); time.sleep(0.05)\n"
+        subprocess.Popen([sys.executable, "-c", loop, beat + ".grandchild"])
+        while True:
+            with open(beat, "a") as f:
+                f.write(".")
+            time.sleep(0.05)
     kill = os.environ.get("FAKE_KILL_PARENT_ON")
     if kill and kill in joined:
         os.kill(os.getppid(), signal.SIGKILL)
@@ -131,10 +140,96 @@ def test_failing_cell_is_recorded_and_the_others_run(fake):
     assert "FAILED" in res.stdout
     table = (fake["out"] / "ablation-adapters" / "table.md").read_text()
     assert "failed" in table and "boom" in table
-    # rerun without the fault: only the failed cell runs
+    # rerun without the fault: only the failed cell runs, its failed attempt moved aside first
     n = len(_calls(fake["log"]))
     assert _runner(fake).returncode == 0
     assert len(_calls(fake["log"])) == n + 1
+    attempts = list((fake["out"] / "ablation-adapters" / ".attempts").glob(f"{recs['3']['_dir']}-*/cell.json"))
+    assert len(attempts) == 1 and json.loads(attempts[0].read_text())["status"] == "failed"
+    assert _records(fake["out"])["3"]["previous_attempt"] == str(attempts[0].parent)
+    assert _records(fake["out"])["3"]["status"] == "done"
+
+
+def test_a_cell_whose_directory_is_a_file_fails_alone_and_the_table_renders(fake):
+    cells = {c.label: c for c in load_sweep(SWEEP).cells("smoke", [0])}
+    blocker = fake["out"] / "ablation-adapters" / cells["2"].dirname
+    blocker.parent.mkdir(parents=True)
+    blocker.write_text("not a directory\n")
+    res = _runner(fake)
+    assert res.returncode == 1, res.stdout + res.stderr
+    recs = _records(fake["out"])
+    assert sorted(recs) == ["1", "3", "4"] and all(r["status"] == "done" for r in recs.values())
+    assert blocker.read_text() == "not a directory\n"   # the user's file is left alone
+    sweep_json = json.loads((fake["out"] / "ablation-adapters" / "sweep.json").read_text())
+    failed = [c for c in sweep_json["cells"] if c["status"] == "failed"]
+    assert [c["label"] for c in failed] == ["2"] and "FileExistsError" in failed[0]["error"]
+    table = (fake["out"] / "ablation-adapters" / "table.md").read_text()
+    assert "| 3 | 56.3 | 53.0 |" in table and "- 2:" in table
+
+
+def _wait_for(pred, seconds: float = 30.0) -> bool:
+    import time
+
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if pred():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _grows(path: Path, seconds: float = 0.6) -> bool:
+    import time
+
+    before = path.stat().st_size if path.exists() else 0
+    time.sleep(seconds)
+    return (path.stat().st_size if path.exists() else 0) > before
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT", "SIGKILL"])
+def test_a_signalled_runner_leaves_no_cell_writing(fake, tmp_path, sig):
+    """SIGTERM / SIGINT: the runner ends each cell's whole process group (a grandchild too);
+    SIGKILL: the cell dies with its runner (parent-death signal), so a rerun finds no orphan writing."""
+    import signal
+
+    beat = tmp_path / "heartbeat"
+    env = {**fake["env"], "FAKE_HEARTBEAT": str(beat)}
+    proc = subprocess.Popen(_sweep_command(fake["out"], "--cli", " ".join(fake["cli"])), cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for(lambda: beat.exists() and Path(str(beat) + ".grandchild").exists()), "the cell did not start"
+        assert _grows(beat)
+        proc.send_signal(getattr(signal, sig))
+        rc = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == (-9 if sig == "SIGKILL" else 128 + getattr(signal, sig))
+    if sig == "SIGKILL":   # the CLI itself is gone at once; its own children are its business
+        assert _wait_for(lambda: not _grows(beat, 0.3), 5), "the cell goes on writing after its runner died"
+    else:
+        assert _wait_for(lambda: not _grows(beat, 0.3) and not _grows(Path(str(beat) + ".grandchild"), 0.3), 5)
+        assert [r["status"] for r in _records(fake["out"]).values()] == ["running"]
+    if sig == "SIGKILL":   # kill the orphaned grandchild of the fake so it does not outlive the test
+        import psutil
+
+        for p in psutil.process_iter(["cmdline"]):
+            if str(beat) + ".grandchild" in " ".join(p.info["cmdline"] or []):
+                p.kill()
+
+
+def test_two_runners_on_one_out_run_each_cell_once(fake, tmp_path):
+    timeline = tmp_path / "timeline.jsonl"
+    env = {**fake["env"], "FAKE_TIMELINE": str(timeline), "FAKE_SLEEP": "0.8"}
+    cmd = _sweep_command(fake["out"], "--cli", " ".join(fake["cli"]))
+    procs = [subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=90) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    starts = [e["cell"] for e in _timeline(timeline) if e["event"] == "start"]
+    assert sorted(starts) == sorted(set(starts)) and len(starts) == 4, starts   # each cell once
+    assert all(r["status"] == "done" for r in _records(fake["out"]).values())
+    assert "| 3 | 56.3 | 53.0 | 60.5 | 52.0 |" in (fake["out"] / "ablation-adapters" / "table.md").read_text()
 
 
 def test_cell_record_and_seeds(fake, tmp_path):

@@ -18,12 +18,27 @@ changed ``configs/scale/tiny.yaml`` makes new cells, never reuses stale ones), f
 ``cell.json`` is written atomically (temporary file + rename).
 
 ``--jobs N`` runs N cells at a time (``job_slots``: on CPU each gets cores/N torch threads, on a
-GPU node one GPU each); SIGTERM or Ctrl-C on the runner ends every running cell and leaves it
-``running``.
+GPU node one GPU each).
+
+Nothing outlives or disturbs the sweep:
+
+* one cell's failure of any kind (its CLI exits non-zero, its directory cannot be made, the runner's
+  own code raises on it) is recorded with the cell (``cell.json``, ``sweep.json``) and the other
+  cells run; the table renders from the cells that finished;
+* each cell runs in its own process group, through ``hilmd.sweeps.guard`` (SIGKILL when the runner
+  dies, Linux ``PR_SET_PDEATHSIG``); SIGTERM, SIGINT or SIGHUP on the runner ends every running
+  cell's whole group and leaves it ``running``; a SIGKILL of the runner ends its cells too;
+* a cell runs under an exclusive lock (``.locks/<cell>.lock``, ``fcntl.flock``): a second runner on
+  the same ``--out`` waits for the cell the first is running and then takes its result instead of
+  running it again; rendering and ``sweep.json`` are under ``.locks/sweep.lock``;
+* a cell rerun after a failure or a kill first moves its previous attempt to
+  ``.attempts/<cell>-<time>/`` (the CLI refuses a run directory that holds another run), so a cell's
+  recorded metrics change only by rerunning that cell.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import os
@@ -32,6 +47,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -144,7 +160,78 @@ class _Child:
         with cls.lock:
             cls.stopping = True
             for proc in cls.procs:
-                proc.kill()
+                kill_group(proc)
+
+
+def kill_group(proc) -> None:
+    """SIGKILL the cell's whole process group (its CLI, data workers, DDP children)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        with contextlib.suppress(OSError):
+            proc.kill()
+
+
+# ----------------------------------------------------------------------------------------------
+# locks: one runner per cell at a time
+# ----------------------------------------------------------------------------------------------
+def _lock_path(sweep_out: Path, name: str) -> Path:
+    path = sweep_out / ".locks" / f"{name}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def try_lock(sweep_out: Path, name: str):
+    """An exclusive ``flock`` on ``.locks/<name>.lock`` (an open file: close it to release), or
+    ``None`` when another process holds it. The holder's pid is written into the file."""
+    import fcntl
+
+    f = open(_lock_path(sweep_out, name), "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        return None
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
+
+
+def lock_holder(sweep_out: Path, name: str) -> str:
+    try:
+        return _lock_path(sweep_out, name).read_text().strip() or "?"
+    except OSError:
+        return "?"
+
+
+@contextlib.contextmanager
+def sweep_lock(sweep_out: Path):
+    """The sweep's own lock (``sweep.json``, the table): waits for another runner's render."""
+    import fcntl
+
+    sweep_out = Path(sweep_out)
+    with open(_lock_path(sweep_out, "sweep"), "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
+def set_aside(cell_dir: Path, sweep_out: Path) -> Path | None:
+    """Move an unfinished earlier attempt of a cell (a directory) to ``.attempts/<cell>-<time>/``."""
+    if not cell_dir.is_dir() or cell_dir.is_symlink():
+        return None
+    if not any(cell_dir.iterdir()):
+        return None
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    dest = sweep_out / ".attempts" / f"{cell_dir.name}-{stamp}-{os.getpid()}"
+    n = 1
+    while dest.exists():
+        n += 1
+        dest = dest.with_name(f"{cell_dir.name}-{stamp}-{os.getpid()}-{n}")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(cell_dir, dest)
+    return dest
 
 
 class _Stopped(Exception):
@@ -235,9 +322,8 @@ def run_cell(
     if slot:
         env = {**env, **slot}
 
-    cell_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("test_metrics.json", "val_metrics.json"):
-        (cell_dir / stale).unlink(missing_ok=True)
+    previous = set_aside(cell_dir, cell_dir.parent)
+    cell_dir.mkdir(parents=True, exist_ok=True)   # a file in its place: FileExistsError, a failed cell
     args = cell.cli_args(sweep.scale_config(cell.scale))
     args += [
         f"--run_dir={cell_dir}",
@@ -263,6 +349,7 @@ def run_cell(
         # what the cell ran on: torch threads (OMP_NUM_THREADS; null = torch's default) and GPUs
         "threads": env.get("OMP_NUM_THREADS"),
         "cuda_visible_devices": env.get("CUDA_VISIBLE_DEVICES"),
+        "previous_attempt": str(previous) if previous else None,
         **env_record,
     }
     write_json_atomic(cell_dir / "cell.json", record)
@@ -272,10 +359,11 @@ def run_cell(
     rusage_maxrss_kib = 0
     timed_out = False
     with open(cell_dir / "stdout.log", "wb") as out, open(cell_dir / "stderr.log", "wb") as err:
-        proc = subprocess.Popen(command, cwd=sweep.root, env=env, stdout=out, stderr=err)
+        guarded = [sys.executable, "-m", "hilmd.sweeps.guard", str(os.getpid()), "--", *command]
+        proc = subprocess.Popen(guarded, cwd=sweep.root, env=env, stdout=out, stderr=err, start_new_session=True)
         _Child.add(proc)
         if _Child.stopping:   # the runner was stopped while this cell was starting
-            proc.kill()
+            kill_group(proc)
         status = None
         try:
             while status is None:
@@ -287,7 +375,7 @@ def run_cell(
                 peak_tree = max(peak_tree, _peak_tree_rss(proc.pid))
                 if timeout and time.monotonic() - start > timeout:
                     timed_out = True
-                    proc.kill()
+                    kill_group(proc)
                     _, status, usage = os.wait4(proc.pid, 0)
                     rusage_maxrss_kib = usage.ru_maxrss
                     break
@@ -404,14 +492,17 @@ def run_sweep(
     env_record = environment_record(sweep.root)
 
     slots = job_slots(jobs)
-    previous = signal.getsignal(signal.SIGTERM)
+    stop_signals = [signal.SIGTERM, signal.SIGINT, signal.SIGHUP]
+    previous = {sig: signal.getsignal(sig) for sig in stop_signals}
 
     def _on_term(signum, frame):  # end the running cells with the runner; they stay `running`
         _Child.kill_all()
         raise SystemExit(128 + signum)
 
-    signal.signal(signal.SIGTERM, _on_term)
+    for sig in stop_signals:
+        signal.signal(sig, _on_term)
     _Child.stopping = False
+    sweep_out.mkdir(parents=True, exist_ok=True)
     todo = [c for c in cells if not is_done(sweep_out / c.dirname)]
     log(f"[sweep] {sweep.name} at scale {scale}: {len(cells)} cells, {len(cells) - len(todo)} already done"
         + (f"; {jobs} at a time ({_describe_slot(slots[0])} each)" if jobs > 1 else ""))
@@ -425,12 +516,12 @@ def run_sweep(
     def eta_s() -> float:
         """What is left: the running cells' remaining time (mean cell time minus their elapsed
         time), then the cells not started, ``jobs`` at a time."""
-        mean = sum(durations) / len(durations)
+        mean = sum(durations) / len(durations) if durations else 0.0
         now = time.monotonic()
         remaining = sorted(max(0.0, mean - (now - t)) for t in started.values())
         waiting = len(todo) - len(durations) - len(started)
         lanes = remaining + [0.0] * (jobs - len(remaining))
-        for _ in range(waiting):   # each waiting cell goes to the lane that frees first
+        for _ in range(max(0, waiting)):   # each waiting cell goes to the lane that frees first
             lanes.sort()
             lanes[0] += mean
         return max(lanes) if lanes else 0.0
@@ -450,55 +541,98 @@ def run_sweep(
     pool = ThreadPoolExecutor(max_workers=len(slots), thread_name_prefix="cell")
     running: dict = {}
 
-    def collect() -> None:
-        done, _ = wait(running, return_when=FIRST_COMPLETED)
+    def collect(timeout: float | None = None) -> None:
+        done, _ = wait(running, timeout=timeout, return_when=FIRST_COMPLETED)
         for fut in done:
-            j, k = running.pop(fut)
+            j, k, lock = running.pop(fut)
             free.append(k)
+            lock.close()   # the cell's lock is released once its record is final
             finished(j, fut.result())
 
+    queue = list(enumerate(cells, 1))
+    waiting_logged: set[int] = set()
     try:
-        for i, cell in enumerate(cells, 1):
-            cell_dir = sweep_out / cell.dirname
-            if is_done(cell_dir):
-                results[i] = CellResult(cell, cell_dir, DONE, skipped=True)
-                log(f"{heads[i]} | done before, skipped")
-                continue
-            if not free:   # wait for a slot
-                collect()
-            k = free.pop(0)
-            where = f" ({_describe_slot(slots[k])})" if jobs > 1 else ""
-            log(f"{heads[i]} | running in {cell_dir}{where}")
-            started[i] = time.monotonic()
-            running[pool.submit(run_cell, cell, cell_dir, sweep, cli, env, env_record, timeout, slots[k])] = (i, k)
-        while running:
-            collect()
+        while queue or running:
+            launched = False
+            for item in list(queue):
+                i, cell = item
+                cell_dir = sweep_out / cell.dirname
+                if is_done(cell_dir):
+                    queue.remove(item)
+                    results[i] = CellResult(cell, cell_dir, DONE, skipped=True)
+                    log(f"{heads[i]} | done" + (" by another runner" if i in waiting_logged else " before, skipped"))
+                    continue
+                if not free:
+                    break
+                lock = try_lock(sweep_out, cell.dirname)
+                if lock is None:   # another runner is running this cell: wait for its result
+                    if i not in waiting_logged:
+                        waiting_logged.add(i)
+                        log(f"{heads[i]} | running in another runner (pid {lock_holder(sweep_out, cell.dirname)}), "
+                            "waiting for it")
+                    continue
+                if is_done(cell_dir):   # finished by another runner just now
+                    lock.close()
+                    continue        # skipped on the next pass
+                queue.remove(item)
+                k = free.pop(0)
+                where = f" ({_describe_slot(slots[k])})" if jobs > 1 else ""
+                log(f"{heads[i]} | running in {cell_dir}{where}")
+                started[i] = time.monotonic()
+                fut = pool.submit(_run_cell_safely, cell, cell_dir, sweep, cli, env, env_record, timeout, slots[k])
+                running[fut] = (i, k, lock)
+                launched = True
+            if running:
+                collect(timeout=None if not queue or not free else 0.5)
+            elif queue and not launched:
+                time.sleep(0.5)   # every cell left is another runner's: poll its lock
     except BaseException:
         _Child.kill_all()   # SIGTERM, Ctrl-C or an error: no cell outlives the runner
         raise
     finally:
         pool.shutdown(wait=True)
-        signal.signal(signal.SIGTERM, previous)
+        for _j, _k, lock in running.values():
+            lock.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     run.results = [results[i] for i in sorted(results)]
-    write_json_atomic(
-        sweep_out / "sweep.json",
-        {
-            "sweep": sweep.name,
-            "scale": scale,
-            "seeds": seeds,
-            "cells": [
-                {
-                    "label": r.cell.label,
-                    "seed": r.cell.seed,
-                    "dir": r.dir.name,
-                    "status": r.status,
-                    "skipped": r.skipped,
-                }
-                for r in run.results
-            ],
-        },
-    )
+    with sweep_lock(sweep_out):
+        write_json_atomic(
+            sweep_out / "sweep.json",
+            {
+                "sweep": sweep.name,
+                "scale": scale,
+                "seeds": seeds,
+                "cells": [
+                    {
+                        "label": r.cell.label,
+                        "seed": r.cell.seed,
+                        "dir": r.dir.name,
+                        "status": r.status,
+                        "skipped": r.skipped,
+                        **({"error": r.error} if r.error else {}),
+                    }
+                    for r in run.results
+                ],
+            },
+        )
     return run
+
+
+def _run_cell_safely(cell: Cell, cell_dir: Path, sweep: Sweep, *args) -> CellResult:
+    """``run_cell``, with any error of the runner's own on this cell recorded as the cell's failure."""
+    try:
+        return run_cell(cell, cell_dir, sweep, *args)
+    except _Stopped:
+        raise
+    except Exception as err:   # noqa: BLE001 - one cell must not stop the sweep
+        error = f"the runner could not run this cell: {err!r}\n{traceback.format_exc()}"
+        with contextlib.suppress(Exception):   # where the cell's directory takes a record
+            rec = read_cell(cell_dir) or {"sweep": sweep.name, "label": cell.label, "key": cell.key,
+                                          "scale": cell.scale, "seed": cell.seed}
+            rec.update(status=FAILED, error=error)
+            write_json_atomic(cell_dir / "cell.json", rec)
+        return CellResult(cell, cell_dir, FAILED, error=error)
 
 
 # ----------------------------------------------------------------------------------------------
