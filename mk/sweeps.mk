@@ -4,8 +4,9 @@
 #   make table-sota SCALE=smoke SEEDS=3          mean ± std over 3 seeds
 #   make table-sota SWEEP_ARGS="--only Ours"     any other option of `python -m hilmd.sweep run`
 #   make table-trends SEEDS=3 JOBS=2             2 cells at a time (CPU: cores/2 threads each; GPUs: one each)
-#   make tune TRIALS=20                          Optuna, SQLite under results/optuna/
-#   make tune-workers WORKERS=2                  N local workers sharing one study (journal file)
+#   make tune TRIALS=20                          Optuna, SQLite under results/optuna/ (TRIALS: the study's
+#                                                total of finished trials; a rerun goes on to it)
+#   make tune-workers WORKERS=2                  N local workers sharing one study (journal file) up to TRIALS
 PY ?= .venv/bin/python
 SCALE ?= tiny
 SEEDS ?= 1
