@@ -333,3 +333,49 @@ def test_cells_keep_their_sweeps_data_module(name, cli_parser, monkeypatch):
         cell = sweep.cells(scale, [0])[0]
         cfg = cli_parser.parse_args(cell.cli_args(sweep.scale_config(scale)))
         assert cfg["fit"]["data"]["class_path"] == wanted, (scale, cfg["fit"]["data"]["class_path"])
+
+
+def _resolved(parser, args: list[str]) -> dict:
+    """The config a command line resolves to, without the record of which files composed it."""
+    cfg = parser.parse_args(args).as_dict()["fit"]
+    for key in ("config", "__path__", "run_dir"):
+        cfg.pop(key, None)
+    return cfg
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=IDS)
+def test_local_cells_compose_as_the_wandb_agent_does(path, cli_parser, monkeypatch):
+    """One composition order: each cell's local command resolves to the config that the W&B agent's
+    command (the sweep's ``command``, ``${args}`` = the grid point) resolves to, at every scale
+    (the agent's grid point given the scale's values, as a sweep file at that scale would list)."""
+    monkeypatch.chdir(ROOT)
+    sweep = load_sweep(path)
+    _skip_unbuilt_data(sweep)
+    for scale in ("tiny", "paper"):   # smoke differs from tiny in sizes only, not in what it sets
+        if scale == "paper" and sweep.scale_suffix:
+            continue   # the paper overlays of other data families point at data that is not here
+        for params in sweep.grid():
+            label = (sweep.row_for(params).label if sweep.row_for(params) else "?")
+            cell = sweep.make_cell(params, label, scale, 0)
+            if any(is_row_file(str(v)) for k, v in params.items() if k == ROW_PARAM) and \
+                    cell.overrides != sweep.make_cell(params, label, "paper", 0).overrides:
+                continue   # the scale's value map rewrote a row file's key: the agent has no such map
+            agent = sweep.agent_args(sweep.scale_values(params, scale), scale)
+            local = cell.cli_args(sweep.scale_config(scale))
+            assert _resolved(cli_parser, local) == _resolved(cli_parser, agent), (path.name, scale, label)
+
+
+def test_a_base_wins_over_the_tiny_scale_and_the_scale_still_shrinks_it(cli_parser, monkeypatch):
+    """The BLIP-2 / InstructBLIP rows at the tiny scale keep their Q-Former (the tiny overlay's
+    linear projection used to win: BLIP-2 silently became a linear projection, and InstructBLIP an
+    error), while the tiny overlay still sets the sizes the base leaves open."""
+    monkeypatch.chdir(ROOT)
+    sweep = load_sweep(ROOT / "sweeps" / "sota.yaml")
+    for base, aware in (("configs/base/blip2.yaml", False), ("configs/base/instructblip.yaml", True)):
+        cell = sweep.make_cell({"config": base}, base, "tiny", 0)
+        args = cell.cli_args(sweep.scale_config("tiny"))
+        assert args.index(base) > args.index("configs/scale/tiny.yaml")
+        m = _resolved(cli_parser, args)["model"]["init_args"]
+        assert m["projection"]["type"] == "qformer" and m["projection"]["instruction_aware"] is aware
+        assert m["vision"]["pretrained"] == "artifacts/tiny-v3/clip_vision"   # the scale's, not the paper's
+        assert m["spatial"]["enabled"] is False

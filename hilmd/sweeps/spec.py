@@ -5,15 +5,24 @@ The sweep file (``sweeps/<name>.yaml``) is a W&B sweep config and nothing else. 
     ${env} python -m hilmd.cli fit --config configs/hilmd.yaml [--config configs/data/X.yaml]
         --config configs/scale/paper.yaml --test_after_fit=true ${args}
 
-The local runner keeps the base configs and flags of that command, replaces the scale overlay by the
-one asked for, and turns each grid cell into CLI arguments:
+The local runner builds each cell's command from that command as a W&B agent does: the command's
+words up to ``${args}`` (the scale overlay replaced by the one asked for), then the grid's values in
+the order of ``parameters``, where the agent puts ``${args}``. One composition order, so:
+
+    model, data configs  ->  scale overlay  ->  the grid's values (base configs, row files, keys)
+
+A grid value always wins over the scale (the resolution sweep's ``hr_size``), and a base
+(``configs/base/*.yaml``) wins over the scale on the keys it sets: a base chooses an architecture
+(``projection.type: qformer``, ``spatial.enabled: false``) and sets no size, so the scale overlay
+still shrinks it (widths, depths, weights paths). ``agent_args`` is the W&B agent's command;
+a test checks that every cell resolves to the same config through both.
 
 * a dotted parameter (``model.init_args.spatial.num_p_adapters: 3``) becomes ``--key=value``;
 * the ``config`` parameter (a table whose rows differ in several keys) names a YAML file:
   a file under ``sweeps/`` is a *row file*, a flat map of dotted keys, inlined as ``--key=value``
   (so that the scale's value map applies to it too); any other file (``configs/base/*.yaml``) is
-  passed as ``--config`` before the scale overlay. W&B passes both as ``--config=<file>``, which
-  LightningCLI composes the same way (jsonargparse reads dotted keys in config files).
+  passed as ``--config``. W&B passes both as ``--config=<file>``, which LightningCLI composes the
+  same way at the same place (jsonargparse reads dotted keys in config files).
 
 The paper file (``sweeps/<name>.paper.yaml``) holds the table as printed::
 
@@ -196,10 +205,13 @@ class Cell:
     label: str
     scale: str
     seed: int
-    config_files: list[str]  # base configs, then config-file cell values (before the scale overlay)
+    config_files: list[str]  # the command's configs, then config-file cell values
     overrides: dict[str, Any]  # dotted keys passed as --key=value (after the scale overlay)
     flags: list[str]  # the command's own flags (e.g. --test_after_fit=true)
     fingerprint: dict[str, Any] = field(default_factory=dict)
+    # the grid's values as arguments after the scale overlay, in parameter order (W&B's ${args})
+    grid_args: list[str] | None = None
+    base_configs: list[str] | None = None  # the command's own configs (before the scale overlay)
 
     @property
     def key(self) -> str:
@@ -211,13 +223,18 @@ class Cell:
         return f"{slug(self.label)}-seed{self.seed}-{self.key}"
 
     def cli_args(self, scale_config: str | list[str]) -> list[str]:
+        """``fit``, the command's configs, the scale overlay(s), the command's flags, then the grid's
+        values in parameter order: the W&B agent's composition (module docstring)."""
         args = ["fit"]
-        for f in self.config_files:
+        for f in self.config_files if self.base_configs is None else self.base_configs:
             args += ["--config", f]
         for f in [scale_config] if isinstance(scale_config, str) else scale_config:
             args += ["--config", f]
         args += list(self.flags)
-        args += [f"--{k}={format_value(v)}" for k, v in self.overrides.items()]
+        if self.grid_args is None:
+            args += [f"--{k}={format_value(v)}" for k, v in self.overrides.items()]
+        else:
+            args += list(self.grid_args)
         return args
 
 
@@ -279,6 +296,7 @@ class Sweep:
         config_files = list(self.base_configs)
         overrides: dict[str, Any] = {}
         contents: dict[str, Any] = {}
+        pieces: list[tuple[str, Any]] = []   # ("config", file) or ("keys", [dotted keys]) in parameter order
         for name, value in params.items():
             if name == ROW_PARAM:
                 rel = str(value)
@@ -286,15 +304,25 @@ class Sweep:
                 if is_row_file(rel):
                     if not path.is_file():
                         raise SweepError(f"{self.name}: row file {rel} does not exist")
-                    overrides.update(load_row_file(path))
+                    row = load_row_file(path)
+                    overrides.update(row)
+                    pieces.append(("keys", list(row)))
                 else:
                     # a config of another package (configs/base/*.yaml): a missing one fails in
                     # the CLI, where the error is recorded with the cell
                     config_files.append(rel)
+                    pieces.append(("config", rel))
                 contents[rel] = hashlib.sha1(path.read_bytes()).hexdigest() if path.is_file() else "missing"
             else:
                 overrides[name] = value
+                pieces.append(("keys", [name]))
         overrides = self.scale_values(overrides, scale)
+        grid_args: list[str] = []
+        for kind, what in pieces:
+            if kind == "config":
+                grid_args += ["--config", what]
+            else:
+                grid_args += [f"--{k}={format_value(overrides[k])}" for k in what]
         # the files every cell composes: a cell run before one of them changed is another cell
         for rel in list(self.base_configs) + self.scale_config(scale):
             path = self.root / rel
@@ -309,6 +337,10 @@ class Sweep:
             "scale": scale,
             "seed": seed,
         }
+        if config_files != list(self.base_configs):
+            # a base config now composes after the scale overlay (it used to come before): such a
+            # cell is another cell than before; the cells without a base config keep their keys
+            fingerprint["composition"] = "scale, then the grid's values (W&B's ${args})"
         return Cell(
             self.name,
             dict(params),
@@ -319,7 +351,39 @@ class Sweep:
             overrides,
             list(self.flags),
             fingerprint,
+            grid_args,
+            list(self.base_configs),
         )
+
+    def agent_args(self, params: dict[str, Any], scale: str | None = None) -> list[str]:
+        """What a W&B agent runs for the grid point ``params`` (from ``fit`` on): the sweep's
+        ``command`` with ``${args}`` replaced by ``--<name>=<value>`` per parameter in file order, and
+        the command's scale overlay by ``scale``'s (W&B itself runs the file's own, the paper's)."""
+        words = [str(w) for w in self.config["command"]]
+        words = words[words.index("fit"):]
+        out: list[str] = []
+        replaced = False
+        i = 0
+        while i < len(words):
+            w = words[i]
+            overlay = None
+            if w == "--config" and i + 1 < len(words) and _SCALE_RE.search(words[i + 1]):
+                overlay, i = words[i + 1], i + 1
+            elif w.startswith("--config=") and _SCALE_RE.search(w):
+                overlay = w.split("=", 1)[1]
+            if w == "${args}":
+                out += [f"--{k}={format_value(v)}" for k, v in params.items()]
+            elif overlay is not None and scale:
+                if not replaced:   # the command's overlays -> the scale's (model etc., then data family)
+                    for f in self.scale_config(scale):
+                        out += ["--config", f]
+                    replaced = True
+            elif overlay is not None:
+                out += ["--config", overlay]
+            else:
+                out.append(w)
+            i += 1
+        return out
 
     def scale_values(self, overrides: dict[str, Any], scale: str) -> dict[str, Any]:
         """Replace paper-scale values by the scale's (``scale_values`` of the paper file)."""
