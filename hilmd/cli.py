@@ -167,8 +167,24 @@ class RunRecord(SaveConfigCallback):
                     {"resolved_config": self.parser.dump(self.config, format="json")},
                     allow_val_change=True,
                 )
-                experiment.save(str(config_path), base_path=str(run_dir), policy="now")
-                experiment.save(str(run_dir / "run_info.json"), base_path=str(run_dir), policy="now")
+                _save_to_wandb(experiment, run_dir, config_path)
+
+
+WANDB_CONFIG_NAME = "lightning_config.yaml"  # W&B keeps its own run config as config.yaml in a run's files
+
+
+def _save_to_wandb(experiment, run_dir: Path, config_path: Path) -> None:
+    """The resolved config and the run record into the W&B run's files: the config as
+    ``lightning_config.yaml`` (a copy under ``<run_dir>/wandb_files/``), since ``config.yaml`` is the
+    name W&B gives its own record of ``run.config``."""
+    import shutil
+
+    staged = run_dir / "wandb_files"
+    staged.mkdir(exist_ok=True)
+    shutil.copyfile(config_path, staged / WANDB_CONFIG_NAME)
+    shutil.copyfile(run_dir / "run_info.json", staged / "run_info.json")
+    for name in (WANDB_CONFIG_NAME, "run_info.json"):
+        experiment.save(str(staged / name), base_path=str(staged), policy="now")
 
 
 class FinalCheckpoint(Callback):

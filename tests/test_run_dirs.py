@@ -92,3 +92,24 @@ def test_training_run_files_are_byte_identical_after_test_and_predict(tmp_path, 
     pred_dir = Path(cli.trainer.default_root_dir)
     assert pred_dir.parent == run.resolve() and (pred_dir / "predictions.json").is_file()
     assert snapshot(run) == before
+
+
+def test_the_lightning_config_is_not_saved_as_wandbs_config_yaml(tmp_path, monkeypatch):
+    """An offline W&B run holds the resolved config as lightning_config.yaml; its files/config.yaml
+    stays W&B's own record of run.config (a name W&B reserves)."""
+    monkeypatch.syspath_prepend(str(HERE))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump(TOY))
+    run = tmp_path / "runs" / "w"
+    build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=offline"])
+    import wandb
+
+    wandb.finish()
+    files = [d / "files" for d in (run / "wandb").glob("offline-run-*")]
+    assert len(files) == 1, list((run / "wandb").iterdir())
+    saved = yaml.safe_load((files[0] / "lightning_config.yaml").read_text())
+    assert saved["model"]["class_path"] == "toy_lightning.ToyRegression"
+    assert (files[0] / "run_info.json").is_file()
+    if (files[0] / "config.yaml").exists():   # W&B's own: run.config, never ours
+        assert "model" not in (yaml.safe_load((files[0] / "config.yaml").read_text()) or {})
