@@ -380,7 +380,7 @@ def markdown_table(rows: list[dict], counting: str) -> str:
         row["model"]: row["flops"] for row in rows if row["resolution"] == min(r["resolution"] for r in rows)
     }
     lines = [
-        f"| model | resolution | {unit} ×10^10 | growth vs lowest | paper ×10^10 | train memory GB (est.) | fits 32 GB | activations GB |",
+        f"| model | resolution | {unit} ×10^10 | growth vs lowest | paper ×10^10 (multiply-adds) | train memory GB (est.) | fits 32 GB | activations GB |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -400,23 +400,24 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    unit = "MACs" if counting == "macs" else "FLOPs"
+    # one unit beside the paper's: multiply-adds (its "FLOPs" are multiply-adds, docs/profile.md), in G MACs
+    per_mac = 2.0 if counting == "flops" else 1.0
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
     for kind, color in (("baseline", "tab:red"), ("hilmd", "tab:blue")):
         rs = [r for r in rows if r["model"] == kind]
         x = [r["resolution"] for r in rs]
-        a.plot(x, [r["flops"] / 1e10 for r in rs], "o-", color=color, label=f"{kind} (ours, measured)")
+        a.plot(x, [r["flops"] / per_mac / 1e9 for r in rs], "o-", color=color, label=f"{kind} (ours, measured)")
         b.plot(x, [r["train_memory_gb"] for r in rs], "o-", color=color, label=f"{kind} (estimate)")
     px = sorted(PAPER_FLOPS_1E10["baseline"])
     a.plot(
         px,
-        [PAPER_FLOPS_1E10["baseline"][k] for k in px],
+        [PAPER_FLOPS_1E10["baseline"][k] * 10 for k in px],   # x 1e10 MACs -> G MACs
         "s--",
         color="tab:red",
         alpha=0.5,
         label="baseline (paper)",
     )
-    lo = PAPER_FLOPS_1E10["baseline"][224]
+    lo = PAPER_FLOPS_1E10["baseline"][224] * 10
     a.plot(
         [224, 1000],
         [lo, lo * PAPER_GROWTH["hilmd"]],
@@ -425,7 +426,7 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
         alpha=0.5,
         label="HiLM-D (paper: 1.05×)",
     )
-    a.set(xlabel="input resolution", ylabel=f"{unit} (×10^10)", title="(a) compute vs resolution")
+    a.set(xlabel="input resolution (side, px)", ylabel="multiply-adds (G MACs)", title="(a) compute vs resolution")
     b.axhline(PAPER_OOM["gpu_gb"], color="gray", ls=":", label="32 GB V100")
     b.axvline(
         PAPER_OOM["baseline_fits_up_to"],
@@ -434,7 +435,7 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
         alpha=0.5,
         label="paper: baseline OOM beyond 400²",
     )
-    b.set(xlabel="input resolution", ylabel="training memory (GB)", title="(b) memory vs resolution")
+    b.set(xlabel="input resolution (side, px)", ylabel="training memory (GB)", title="(b) memory vs resolution")
     for ax in (a, b):
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)

@@ -90,6 +90,7 @@ table-open-loop: install ## tab:open-loop, language trajectory prediction (ADE/F
 
 .PHONY: figure-resolution
 figure-resolution: install ## fig:compare, B4 / mIoU against input resolution, baseline vs ours (SCALE=smoke|tiny|paper)
+	@test -f $(SWEEP_OUT)/profile/resolution_cost.json || $(PY) -m hilmd.profile --resolutions 224 400 672 1000 --out $(SWEEP_OUT)/profile
 	$(call hilmd_sweep,resolution)
 
 HILMD_TABLES := sota ablation-modules ablation-generator versatility ablation-frame ablation-num-frames \

@@ -4,11 +4,14 @@
 # process's peak RSS and wall time at our scale; FLOPs come from `python -m hilmd.profile`.
 table: fig:compare
 caption: "Comparison of the baseline and ours across different resolution inputs: (a) FLOPs, (b) memory, (c) B4, (d) mIoU against resolution. OOM: out of memory (V100, batch 1)."
-plot: {kind: line, xlabel: input resolution (side, px)}
+# our compute: `python -m hilmd.profile` at the paper's model sizes (make figure-resolution-cost),
+# the series' model at the row's resolution, in the paper's unit: multiply-adds (its "FLOPs x 1e10"
+# are multiply-adds, docs/profile.md), shown as G MACs (paper value x 10)
+plot: {kind: line, xlabel: "input resolution (side, px)", profile: {Baseline: baseline, Ours: hilmd}}
 columns:
   - {key: bleu4, header: B4, decimals: 1}
   - {key: miou, header: mIoU, decimals: 1}
-  - {key: flops, header: FLOPs (1e10), ours: null, decimals: 1}
+  - {key: flops, header: compute (G MACs), unit: "multiply-adds (G MACs)", ours: profile, paper_scale: 10, decimals: 0}
   - {key: peak_rss_gib, header: peak RSS GiB (ours), ours: _peak_rss_gib, decimals: 2}
   - {key: wall_time_s, header: wall s (ours), ours: _wall_time_s, decimals: 0}
 rows:

@@ -232,7 +232,9 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
         for key, value in r.paper.items():
             if key == "oom":
                 continue
-            d = int(next(c for c in sweep.columns if c["key"] == key).get("decimals", 1))
+            col = next(c for c in sweep.columns if c["key"] == key)
+            d = int(col.get("decimals", 1))
+            value = value * col.get("paper_scale", 1) if isinstance(value, (int, float)) else value  # column's unit
             shown = f"{value:.{d}f}" if isinstance(value, (int, float)) else str(value)
             assert f" {shown} |" in lines[r.label], (r.label, key, shown)
         if not r.run and not r.delta:

@@ -232,3 +232,58 @@ def test_findings_must_name_rows_of_the_table(tmp_path):
     paper.write_text(paper.read_text().replace('worse: "w/o HRES"', 'worse: "w/o HRS"'))
     with pytest.raises(SweepError, match=r"finding 1 .*\['w/o HRS'\] are not rows"):
         load_sweep(tmp_path / "trends.yaml", root=ROOT)
+
+
+def _texts(ax) -> list[str]:
+    return [t.get_text() for t in ax.texts]
+
+
+def test_bar_figure_marks_zeros_and_missing_values_and_one_legend_hides_nothing():
+    import matplotlib.pyplot as plt
+
+    from hilmd.sweeps.render import make_figure
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    labels = [r.label for r in sweep.rows]
+    results = {labels[0]: [{"bleu4": 0.0, "miou": 12.0}], labels[1]: [{"bleu4": 3.0, "miou": 0.0}],
+               labels[3]: [{"bleu4": 5.0, "miou": 14.0}]}
+    table = build_table(sweep, results, "smoke")
+    fig = make_figure(table, sweep.paper.get("plot"))
+    try:
+        b4 = next(ax for ax in fig.axes if ax.get_title() == "B4")
+        assert b4.get_xlabel() == "row of the table"
+        assert _texts(b4).count("0") == 1 and _texts(b4).count("n/a") == 1   # row 1 is 0, row 3 not run
+        assert len(b4.patches) == 4 + 3   # the paper's four bars, ours for the three rows that ran
+        assert not any(ax.get_legend() for ax in fig.axes)   # no legend over the bars
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == ["paper", "this reproduction (smoke scale)"]
+    finally:
+        plt.close(fig)
+
+
+def test_resolution_figure_compute_is_ours_from_the_profile_in_the_papers_unit():
+    import matplotlib.pyplot as plt
+
+    from hilmd.sweeps.render import make_figure
+
+    sweep = load_sweep(ROOT / "sweeps" / "resolution.yaml")
+    assert sweep.paper["plot"]["xlabel"] == "input resolution (side, px)"
+    # a profile in FLOPs (2 per multiply-add): ours in G MACs is half of it, over 1e9
+    profile = {"counting": "flops", "rows": [{"model": "baseline", "resolution": 224, "flops": 4.0e12},
+                                             {"model": "hilmd", "resolution": 1000, "flops": 6.0e12}]}
+    table = build_table(sweep, {}, "smoke", profile=profile)
+    rows = {r["label"]: r["values"]["flops"] for r in table["rows"]}
+    assert rows["Baseline 224^2"] == {"paper": pytest.approx(1569.0), "ours": pytest.approx(2000.0), "std": None}
+    assert rows["Ours 1000^2"]["ours"] == pytest.approx(3000.0)
+    assert rows["Baseline 400^2"]["ours"] is None   # not in this profile
+    macs = build_table(sweep, {}, "smoke", profile={**profile, "counting": "macs"})
+    assert next(r for r in macs["rows"] if r["label"] == "Baseline 224^2")["values"]["flops"]["ours"] == \
+        pytest.approx(4000.0)
+    fig = make_figure(table, sweep.paper.get("plot"))
+    try:
+        ax = next(a for a in fig.axes if a.get_title() == "compute (G MACs)")
+        assert ax.get_ylabel() == "multiply-adds (G MACs)" and ax.get_xlabel() == "input resolution (side, px)"
+        legend = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert "Baseline: this reproduction (smoke scale)" in legend and "Baseline: paper" in legend
+        assert not any("ours ours" in t.lower() or "Ours ours" in t for t in legend)
+    finally:
+        plt.close(fig)

@@ -53,8 +53,35 @@ def _fmt_mean_std(mean: float | None, std: float | None, decimals: int) -> str:
     return _fmt(mean, decimals) + ("" if std is None else f" ± {std:.{decimals}f}")
 
 
+PROFILE = "profile"  # a column whose ours comes from `python -m hilmd.profile` (paper-size counts)
+PROFILE_JSON = "profile/resolution_cost.json"  # under the sweep's --out (make figure-resolution-cost)
+
+
+def load_profile(path: Path) -> dict | None:
+    """``resolution_cost.json`` of ``python -m hilmd.profile`` (None when it was not run)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def profile_value(profile: dict | None, sweep: Sweep, row) -> float | None:
+    """Our multiply-adds (G MACs) for a figure row: the profile's model for the row's series
+    (``plot: {profile: {series: model}}``) at the row's ``x`` (resolution). The profile counts FLOPs
+    (2 per multiply-add) or MACs, as its ``counting`` says; the paper's numbers are multiply-adds."""
+    if not profile or row is None or row.x is None:
+        return None
+    model = ((sweep.paper.get("plot") or {}).get("profile") or {}).get(row.series)
+    per_mac = 2.0 if profile.get("counting", "flops") == "flops" else 1.0
+    for rec in profile.get("rows", []):
+        if rec.get("model") == model and int(rec.get("resolution", -1)) == int(row.x):
+            return float(rec["flops"]) / per_mac / 1e9
+    return None
+
+
 def build_table(
-    sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None
+    sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None,
+    profile: dict | None = None,
 ) -> dict:
     """The table as data: rows with paper and our values per column, and the ordering check."""
     failures = failures or {}
@@ -98,8 +125,13 @@ def build_table(
         for col in columns:
             key = col["key"]
             paper = r.paper.get(key) if r else None
-            ours = [our_value(m, col.get("ours", key)) for m in runs] if col.get("ours", key) else []
-            mean, std = mean_std([v for v in ours if v is not None])
+            if col.get("paper_scale") and _num(paper) is not None:   # the printed unit -> the column's
+                paper = _num(paper) * float(col["paper_scale"])
+            if col.get("ours") == PROFILE:
+                mean, std = profile_value(profile, sweep, r), None
+            else:
+                ours = [our_value(m, col.get("ours", key)) for m in runs] if col.get("ours", key) else []
+                mean, std = mean_std([v for v in ours if v is not None])
             entry["values"][key] = {"paper": paper, "ours": mean, "std": std}
         rows.append(entry)
     by_label = {e["label"]: e for e in rows}
@@ -208,7 +240,13 @@ def render(
 ) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    table = build_table(sweep, results, scale, failures)
+    profile = None
+    if any(c.get("ours") == PROFILE for c in sweep.columns):
+        profile = load_profile(out_dir.parent / PROFILE_JSON)
+        if profile is None:
+            print(f"[sweep] {out_dir.parent / PROFILE_JSON} is missing: our compute column stays empty "
+                  "(make figure-resolution-cost writes it)")
+    table = build_table(sweep, results, scale, failures, profile)
     table["source"] = source
     (out_dir / "table.md").write_text(to_markdown(table))
     write_csv(table, out_dir / "table.csv")
@@ -317,11 +355,25 @@ def write_csv(table: dict, path: Path) -> None:
 
 
 def plot(table: dict, path: Path, spec: dict | None = None) -> None:
+    """``table.png``: one panel per column, the paper's value beside ours for every row (bars), or
+    value against ``x`` per series (``plot: {kind: line}``). A missing value is written "n/a" where
+    its bar would be, a zero is marked on the axis, so that neither looks like the other; one legend
+    for the figure, above the panels, hides no bar."""
+    import matplotlib.pyplot as plt
+
+    fig = make_figure(table, spec)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def make_figure(table: dict, spec: dict | None = None):
+    """The figure of ``plot`` (not saved)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    spec = spec or {}
     cols = [
         c
         for c in table["columns"]
@@ -334,47 +386,62 @@ def plot(table: dict, path: Path, spec: dict | None = None) -> None:
     n = max(1, len(cols))
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.6 * nrows + 0.6), squeeze=False)
     rows = table["rows"]
     labels = [r["label"] for r in rows]
+    ours_label = f"this reproduction ({table['scale']} scale)"
+    handles: dict[str, Any] = {}
     for ax, c in zip(axes.flat, cols):
         key = c["key"]
-        paper = [_num(r["values"][key]["paper"]) for r in rows]
-        ours = [r["values"][key]["ours"] for r in rows]
-        std = [r["values"][key]["std"] or 0.0 for r in rows]
-        if spec and spec.get("kind") == "line":
-            _line(ax, table, key, spec)
+        if spec.get("kind") == "line":
+            _line(ax, table, key, spec, handles)
         else:
-            xs = range(len(rows))
-            ax.bar(
-                [x - 0.2 for x in xs],
-                [p if p is not None else 0 for p in paper],
-                0.4,
-                label="paper",
-                color="#9aa5b1",
-            )
-            ax.bar(
-                [x + 0.2 for x in xs],
-                [o if o is not None else 0 for o in ours],
-                0.4,
-                yerr=std,
-                label=f"ours ({table['scale']})",
-                color="#2f6db5",
-            )
-            ax.set_xticks(list(xs))
+            paper = [_num(r["values"][key]["paper"]) for r in rows]
+            ours = [r["values"][key]["ours"] for r in rows]
+            std = [r["values"][key]["std"] or 0.0 for r in rows]
+            xs = list(range(len(rows)))
+            handles["paper"] = _bars(ax, [x - 0.2 for x in xs], paper, None, "#9aa5b1")
+            handles[ours_label] = _bars(ax, [x + 0.2 for x in xs], ours, std, "#2f6db5")
+            ax.set_xticks(xs)
             ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
+            ax.set_xlabel(spec.get("xlabel", "row of the table"), fontsize=8)
+            ax.margins(y=0.15)
         ax.set_title(c.get("header", key), fontsize=9)
-        ax.legend(fontsize=7)
+        ax.set_ylabel(c.get("unit", c.get("header", key)), fontsize=8)
     for ax in list(axes.flat)[len(cols) :]:
         ax.axis("off")
     fig.suptitle(f"{table['sweep']} ({table.get('table') or ''}) at scale {table['scale']}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    handles = {k: v for k, v in handles.items() if v is not None}
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center", bbox_to_anchor=(0.5, 0.965),
+                   ncol=min(len(handles), 4), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    return fig
 
 
-def _line(ax, table: dict, key: str, spec: dict) -> None:
+def _bars(ax, xs: list[float], values: list[float | None], std: list[float] | None, color: str):
+    """Bars of ``values``; a None is no bar and "n/a" written at the axis, a zero a marker on it."""
+    present = [(x, v, (std[i] if std else 0.0)) for i, (x, v) in enumerate(zip(xs, values)) if v is not None]
+    handle = None
+    if present:
+        handle = ax.bar([x for x, _, _ in present], [v for _, v, _ in present], 0.4,
+                        yerr=[e for _, _, e in present] if std else None, color=color)
+        zeros = [x for x, v, _ in present if v == 0]
+        if zeros:   # a zero-height bar: a visible tick at 0 and the value written
+            ax.plot(zeros, [0] * len(zeros), marker="_", markersize=14, mew=2.5, ls="none", color=color)
+            for x in zeros:
+                ax.annotate("0", (x, 0), xytext=(0, 3), textcoords="offset points", ha="center", fontsize=6,
+                            color=color)
+    for x, v in zip(xs, values):
+        if v is None:
+            ax.annotate("n/a", (x, 0), xytext=(0, 3), textcoords="offset points", ha="center", fontsize=6,
+                        color="#777777")
+    return handle
+
+
+def _line(ax, table: dict, key: str, spec: dict, handles: dict | None = None) -> None:
     """A figure's panel: value against ``x`` for each ``series`` (paper dashed, ours solid)."""
+    handles = {} if handles is None else handles
     series: dict[str, list] = {}
     for r in table["rows"]:
         if r.get("x") is None:
@@ -383,14 +450,23 @@ def _line(ax, table: dict, key: str, spec: dict) -> None:
             (r["x"], _num(r["values"][key]["paper"]), r["values"][key]["ours"])
         )
     xs_all = set()
-    for name, pts in series.items():
+    colors = plt_colors()
+    for i, (name, pts) in enumerate(series.items()):
+        color = colors[i % len(colors)]
         pts.sort(key=lambda t: t[0])
         xs_all.update(p[0] for p in pts)
         paper = [(x, p) for x, p, _ in pts if p is not None]
         ours = [(x, o) for x, _, o in pts if o is not None]
+        prefix = f"{name}: " if name else ""
         if paper:
-            ax.plot([x for x, _ in paper], [p for _, p in paper], "--o", label=f"{name} paper")
+            (h,) = ax.plot([x for x, _ in paper], [p for _, p in paper], "--o", color=color, alpha=0.6)
+            handles.setdefault(f"{prefix}paper", h)
         if ours:
-            ax.plot([x for x, _ in ours], [o for _, o in ours], "-s", label=f"{name} ours ({table['scale']})")
+            (h,) = ax.plot([x for x, _ in ours], [o for _, o in ours], "-s", color=color)
+            handles.setdefault(f"{prefix}this reproduction ({table['scale']} scale)", h)
     ax.set_xticks(sorted(xs_all))
-    ax.set_xlabel(spec.get("xlabel", "x"))
+    ax.set_xlabel(spec.get("xlabel", "x"), fontsize=8)
+
+
+def plt_colors() -> list[str]:
+    return ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple"]
