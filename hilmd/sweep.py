@@ -104,10 +104,11 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
             sweep, results, args.scale, args.out / sweep.name, source=f"wandb:{args.from_wandb}"
         )
     else:
-        results = collect_local(sweep, args.out, args.scale)
-        render_mod.render(
-            sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale)
-        )
+        with sweep_lock(args.out.resolve() / sweep.name):
+            results = collect_local(sweep, args.out, args.scale)
+            render_mod.render(
+                sweep, results, args.scale, args.out / sweep.name, failures_local(sweep, args.out, args.scale)
+            )
     print(f"[sweep] table: {args.out / sweep.name / 'table.md'}")
     return 0
 
