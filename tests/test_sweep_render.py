@@ -43,6 +43,56 @@ def test_kendall_tau_b_undefined_and_errors():
         kendall_tau_b([1, 2], [1])
 
 
+def _tau_b_by_pairs(x, y):
+    """Kendall's tau-b counted pair by pair (the formula; the reference for scipy's)."""
+    from collections import Counter
+
+    n = len(x)
+    sign = lambda v: (v > 0) - (v < 0)  # noqa: E731
+    s = sum(sign(x[i] - x[j]) * sign(y[i] - y[j]) for i in range(n) for j in range(i + 1, n))
+    n0 = n * (n - 1) / 2
+    ties = lambda v: sum(t * (t - 1) / 2 for t in Counter(v).values())  # noqa: E731
+    return s / math.sqrt((n0 - ties(x)) * (n0 - ties(y)))
+
+
+def test_kendall_tau_b_is_scipys_and_matches_the_pair_count():
+    import random
+
+    from scipy.stats import kendalltau
+
+    rng = random.Random(0)
+    for _ in range(50):
+        n = rng.randint(2, 9)
+        x = [rng.choice([50.0, 51.5, 52.0, 53.3]) for _ in range(n)]   # ties on purpose
+        y = [rng.randint(0, 4) * 1.0 for _ in range(n)]
+        if len(set(x)) < 2 or len(set(y)) < 2:
+            assert kendall_tau_b(x, y) is None
+            continue
+        assert kendall_tau_b(x, y) == pytest.approx(_tau_b_by_pairs(x, y), abs=1e-12)
+        assert kendall_tau_b(x, y) == pytest.approx(kendalltau(x, y, variant="b").statistic, abs=1e-12)
+
+
+def test_kendall_tau_b_float_noise_is_a_constant_column():
+    """A column of 0.0 up to 1e-14 of noise has no ordering (not 'disagrees')."""
+    paper = [10.0, 20.0, 30.0, 40.0]
+    noise = [0.0, 1e-14, -2e-15, 3e-15]
+    assert kendall_tau_b(paper, noise) is None
+    # noise on top of real values ties the noisy pair instead of ordering it
+    assert kendall_tau_b([1.0, 2.0, 3.0], [5.0, 5.0 + 1e-13, 6.0]) == pytest.approx(
+        _tau_b_by_pairs([1.0, 2.0, 3.0], [5.0, 5.0, 6.0]))
+
+
+def test_ordering_verdict_of_a_constant_column():
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    labels = [r.label for r in sweep.rows if r.run][:4]
+    results = {lbl: [{"bleu4": 50.0 + i, "miou": [0.0, 1e-14, -1e-15, 2e-15][i]}] for i, lbl in enumerate(labels)}
+    table = build_table(sweep, results, "smoke")
+    verdicts = {o["key"]: o for o in table["ordering"]}
+    assert verdicts["miou"]["tau_b"] is None
+    assert verdicts["miou"]["verdict"] == "ours constant (no ordering)"
+    assert verdicts["bleu4"]["verdict"] != "ours constant (no ordering)"
+
+
 def test_mean_std_sample():
     m, s = mean_std([53.0, 53.5])
     assert m == 53.25 and s == pytest.approx(math.sqrt(0.125))
@@ -182,3 +232,58 @@ def test_findings_must_name_rows_of_the_table(tmp_path):
     paper.write_text(paper.read_text().replace('worse: "w/o HRES"', 'worse: "w/o HRS"'))
     with pytest.raises(SweepError, match=r"finding 1 .*\['w/o HRS'\] are not rows"):
         load_sweep(tmp_path / "trends.yaml", root=ROOT)
+
+
+def _texts(ax) -> list[str]:
+    return [t.get_text() for t in ax.texts]
+
+
+def test_bar_figure_marks_zeros_and_missing_values_and_one_legend_hides_nothing():
+    import matplotlib.pyplot as plt
+
+    from hilmd.sweeps.render import make_figure
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    labels = [r.label for r in sweep.rows]
+    results = {labels[0]: [{"bleu4": 0.0, "miou": 12.0}], labels[1]: [{"bleu4": 3.0, "miou": 0.0}],
+               labels[3]: [{"bleu4": 5.0, "miou": 14.0}]}
+    table = build_table(sweep, results, "smoke")
+    fig = make_figure(table, sweep.paper.get("plot"))
+    try:
+        b4 = next(ax for ax in fig.axes if ax.get_title() == "B4")
+        assert b4.get_xlabel() == "row of the table"
+        assert _texts(b4).count("0") == 1 and _texts(b4).count("n/a") == 1   # row 1 is 0, row 3 not run
+        assert len(b4.patches) == 4 + 3   # the paper's four bars, ours for the three rows that ran
+        assert not any(ax.get_legend() for ax in fig.axes)   # no legend over the bars
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == ["paper", "this reproduction (smoke scale)"]
+    finally:
+        plt.close(fig)
+
+
+def test_resolution_figure_compute_is_ours_from_the_profile_in_the_papers_unit():
+    import matplotlib.pyplot as plt
+
+    from hilmd.sweeps.render import make_figure
+
+    sweep = load_sweep(ROOT / "sweeps" / "resolution.yaml")
+    assert sweep.paper["plot"]["xlabel"] == "input resolution (side, px)"
+    # a profile in FLOPs (2 per multiply-add): ours in G MACs is half of it, over 1e9
+    profile = {"counting": "flops", "rows": [{"model": "baseline", "resolution": 224, "flops": 4.0e12},
+                                             {"model": "hilmd", "resolution": 1000, "flops": 6.0e12}]}
+    table = build_table(sweep, {}, "smoke", profile=profile)
+    rows = {r["label"]: r["values"]["flops"] for r in table["rows"]}
+    assert rows["Baseline 224^2"] == {"paper": pytest.approx(1569.0), "ours": pytest.approx(2000.0), "std": None}
+    assert rows["Ours 1000^2"]["ours"] == pytest.approx(3000.0)
+    assert rows["Baseline 400^2"]["ours"] is None   # not in this profile
+    macs = build_table(sweep, {}, "smoke", profile={**profile, "counting": "macs"})
+    assert next(r for r in macs["rows"] if r["label"] == "Baseline 224^2")["values"]["flops"]["ours"] == \
+        pytest.approx(4000.0)
+    fig = make_figure(table, sweep.paper.get("plot"))
+    try:
+        ax = next(a for a in fig.axes if a.get_title() == "compute (G MACs)")
+        assert ax.get_ylabel() == "multiply-adds (G MACs)" and ax.get_xlabel() == "input resolution (side, px)"
+        legend = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert "Baseline: this reproduction (smoke scale)" in legend and "Baseline: paper" in legend
+        assert not any("ours ours" in t.lower() or "Ours ours" in t for t in legend)
+    finally:
+        plt.close(fig)
