@@ -11,7 +11,7 @@ plot: {kind: line, xlabel: "input resolution (side, px)", profile: {Baseline: ba
 columns:
   - {key: bleu4, header: B4, decimals: 1}
   - {key: miou, header: mIoU, decimals: 1}
-  - {key: flops, header: compute (G MACs), unit: "multiply-adds (G MACs)", ours: profile, paper_scale: 10, decimals: 0}
+  - {key: flops, header: compute (G MACs), unit: "multiply-adds (G MACs)", ours: profile, paper_scale: 10, decimals: 0, paper_decimals: 1}
   - {key: peak_rss_gib, header: peak RSS GiB (ours), ours: _peak_rss_gib, decimals: 2}
   - {key: wall_time_s, header: wall s (ours), ours: _wall_time_s, decimals: 0}
 rows:

@@ -199,7 +199,8 @@ def test_paper_numbers_match_the_papers_source(path):
     if label == "fig:compare":  # a figure: its numbers are in the text
         start = text.index("Performance comparison of the baseline and ours across different resolution")
         block = text[start : start + 3000]
-    decimals = {c["key"]: int(c.get("decimals", 1)) for c in sweep.columns}
+    # a column shown in another unit than the paper's (paper_scale) keeps the paper's own decimals
+    decimals = {c["key"]: int(c.get("paper_decimals", c.get("decimals", 1))) for c in sweep.columns}
     checked = 0
     for r in sweep.rows:
         for key, value in r.paper.items():
