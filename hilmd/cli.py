@@ -132,8 +132,26 @@ class HiLMDCLI(LightningCLI):
         kwargs.setdefault("subclass_mode_data", True)
         super().__init__(*args, **kwargs)
 
+    # -- parser settings: exact keys, checkpoints read as data -----------------------------------
+    def init_parser(self, **kwargs):
+        # exact keys only: argparse's prefix matching would take --model.init_args.spatial.num_p_adapter=2
+        # for num_p_adapters (a typo in a sweep silently becomes another setting)
+        kwargs.setdefault("allow_abbrev", False)
+        return super().init_parser(**kwargs)
+
+    def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
+        parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
+        if "weights_only" in self._subcommand_method_arguments.get(subcommand, []):
+            # a checkpoint is read as tensors and plain containers: nothing in it runs (HiLMD's own
+            # checkpoints hold nothing else); Lightning's default would leave it to torch
+            parser.set_defaults(weights_only=True)
+        return parser
+
     def add_arguments_to_parser(self, parser) -> None:
         parser.add_argument("--run_dir", type=str | None, default=None, help="this run's own directory")
+        parser.add_argument("--checkpoint_every", type=int, default=0,
+                            help="fit: <run_dir>/checkpoints/last.ckpt every N optimizer steps (0: off), "
+                                 "to resume with --ckpt_path")
         parser.add_argument("--test_after_fit", type=bool, default=False, help="test the final weights after fit")
         parser.add_argument("--wandb", type=WandbSettings, default=WandbSettings(), help="W&B logging")
 
@@ -183,7 +201,7 @@ class HiLMDCLI(LightningCLI):
         settings = cfg.get("wandb")
         get = (lambda k, d=None: getattr(settings, k, d)) if not isinstance(settings, dict) else settings.get
         mode = get("mode") or os.environ.get("WANDB_MODE", "offline")
-        loggers: list = [CSVLogger(save_dir=str(self.run_dir), name="csv", version="")]
+        loggers: list = [_csv_logger(self.run_dir, cfg.get("ckpt_path") if self.subcommand == "fit" else None)]
         if mode != "disabled":
             os.environ["WANDB_DIR"] = str(self.run_dir)
             loggers.append(
@@ -210,6 +228,8 @@ class HiLMDCLI(LightningCLI):
                  "fit": [FinalCheckpoint()] + ([PredictionPictures()] if self._cfg().get("test_after_fit") else [])}
         trainer = super().instantiate_trainer(**kwargs)
         trainer.callbacks.extend(extra.get(self.subcommand, []))
+        if self.subcommand == "fit":
+            _add_periodic_checkpoint(trainer, int(self._cfg().get("checkpoint_every") or 0))
         # Checkpoints live in the run directory (not under the first logger's folder).
         for cb in trainer.checkpoint_callbacks:
             if isinstance(cb, ModelCheckpoint) and cb.dirpath is None:
@@ -236,6 +256,41 @@ def _differences(saved: dict, given: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def _add_periodic_checkpoint(trainer: Trainer, every: int) -> None:
+    """``--checkpoint_every N``: ``checkpoints/last.ckpt`` after every N optimizer steps (mid-epoch too)."""
+    if every < 0:
+        raise ValueError(f"--checkpoint_every must be >= 0, got {every}")
+    if not every:
+        return
+    if any(isinstance(cb, ModelCheckpoint) and cb.save_last for cb in trainer.checkpoint_callbacks):
+        warnings.warn(f"checkpoint_every={every} is ignored: the trainer config has its own ModelCheckpoint "
+                      f"with save_last (e.g. configs/trainer/*.yaml)", stacklevel=2)
+        return
+    trainer.callbacks.append(ModelCheckpoint(every_n_train_steps=every, save_last=True, save_top_k=0))
+
+
+def _csv_logger(run_dir: Path, resume_from: str | None) -> CSVLogger:
+    """The run's CSV logger, written to disk at every logged step (a killed run keeps its rows). When
+    ``fit`` resumes from a checkpoint, ``metrics.csv`` keeps its rows from before the checkpoint's step
+    (Lightning would delete the file) and the resumed run appends to them."""
+    import csv
+
+    logger = CSVLogger(save_dir=str(run_dir), name="csv", version="", flush_logs_every_n_steps=1)
+    path = run_dir / "csv" / "metrics.csv"
+    if not resume_from or not path.is_file() or not Path(resume_from).is_file():
+        return logger
+    import torch
+
+    step = int(torch.load(resume_from, map_location="cpu", weights_only=True, mmap=True)["global_step"])
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("step") not in (None, "") and int(r["step"]) < step]
+    from lightning.fabric.utilities.rank_zero import rank_zero_only
+
+    if rank_zero_only.rank == 0:
+        logger.experiment.metrics[:0] = rows   # the writer removed the file; its first save writes these first
+    return logger
+
+
 def build_cli(args: list[str] | None = None, run: bool = True) -> HiLMDCLI:
     """Programmatic entry (the tuner, tests): ``build_cli(["fit", "--config", ...])``."""
     return HiLMDCLI(args=args, run=run)
@@ -256,7 +311,8 @@ def load_run(run: str | Path, checkpoint: str = "final.ckpt", overrides: list[st
 
     run = Path(run)
     config = yaml.safe_load((run / "config.yaml").read_text())
-    for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit"):
+    for key in ("ckpt_path", "weights_only", "run_dir", "optimizer", "lr_scheduler", "test_after_fit",
+                "checkpoint_every"):
         config.pop(key, None)
     before = os.environ.get(RUN_DIR_ENV)
     try:
@@ -271,8 +327,10 @@ def load_run(run: str | Path, checkpoint: str = "final.ckpt", overrides: list[st
         else:
             os.environ[RUN_DIR_ENV] = before
     model, dm = cli.model, cli.datamodule
-    state = torch.load(run / "checkpoints" / checkpoint, map_location="cpu", weights_only=False)["state_dict"]
-    model.load_state_dict(state)
+    ckpt = torch.load(run / "checkpoints" / checkpoint, map_location="cpu", weights_only=True)
+    if hasattr(model, "on_load_checkpoint"):
+        model.on_load_checkpoint(ckpt)   # e.g. HiLMD refuses frozen weights of another origin
+    model.load_state_dict(ckpt["state_dict"])
     model.eval()
     dm.text_processor = model.text_processor
     return model, dm

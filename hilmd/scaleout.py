@@ -204,11 +204,14 @@ def _rng_state() -> dict[str, Any]:
     import numpy as np
 
     np_state = np.random.get_state()
-    return {
+    state = {
         "torch": torch.get_rng_state(),
         "python": random.getstate(),
         "numpy": [np_state[0], torch.from_numpy(np_state[1].astype("int64")), *np_state[2:]],
     }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def _set_rng_state(state: dict[str, Any]) -> None:
@@ -221,6 +224,8 @@ def _set_rng_state(state: dict[str, Any]) -> None:
     random.setstate((py[0], tuple(py[1]), py[2]))
     n = state["numpy"]
     np.random.set_state((n[0], n[1].numpy().astype("uint32"), *n[2:]))
+    if state.get("cuda") is not None and torch.cuda.is_available() and len(state["cuda"]) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 class ResumableSampling(Callback):
@@ -249,3 +254,125 @@ class ResumableSampling(Callback):
         self.sampler.set_epoch(state_dict["epoch"])
         self.sampler.resume(state_dict["epoch"], state_dict["batches"])
         _set_rng_state(state_dict["rng"])
+
+
+# -- exact resume of the DataModules' training order (Lightning's stateful-dataloader mechanism) -------
+class _SkipMixin:
+    """A sampler whose next pass can start part-way through (``_pending``: how many indices to drop)."""
+
+    _pending: tuple[Any, int] | None = None
+
+    def _take_pending(self) -> tuple[Any, int]:
+        pending, self._pending = self._pending, None
+        return pending if pending is not None else (None, 0)
+
+
+class ResumableRandomSampler(_SkipMixin, torch.utils.data.RandomSampler):
+    """``RandomSampler`` (no replacement) whose epoch can be resumed part-way through.
+
+    Uninterrupted, it yields exactly RandomSampler's sequence: the same draws, at the same moments
+    (lazily at the first index, a second ``randperm`` only when the pass is run to its end), from the
+    generator it is given, or from a seed drawn from the global torch RNG when none is given. It
+    records where each pass started (the generator's state, or that seed); ``resume(start, skip)``
+    makes the next pass start from such a state and drop its first ``skip`` indices. Being a
+    RandomSampler, Lightning's DDP path replaces it by a DistributedSampler exactly as it does today.
+    """
+
+    def __init__(self, data_source, generator: torch.Generator | None = None):
+        super().__init__(data_source, replacement=False, generator=generator)
+        self.epoch_start: dict[str, Any] | None = None
+
+    def resume(self, start: dict[str, Any], skip: int) -> None:
+        self._pending = (start, int(skip))
+
+    def __iter__(self):
+        n = len(self.data_source)
+        start, skip = self._take_pending()
+        if self.generator is not None:
+            generator = self.generator
+            if start is not None:
+                generator.set_state(start["generator"])
+            self.epoch_start = {"generator": generator.get_state()}
+        else:
+            seed = int(start["seed"]) if start is not None else int(torch.empty((), dtype=torch.int64).random_().item())
+            generator = torch.Generator()
+            generator.manual_seed(seed)
+            self.epoch_start = {"seed": seed}
+        for k in range(self.num_samples // n):
+            order = torch.randperm(n, generator=generator).tolist()
+            yield from (order[skip:] if k == 0 else order)
+        yield from torch.randperm(n, generator=generator).tolist()[: self.num_samples % n]
+
+
+class ResumableSequentialSampler(_SkipMixin, torch.utils.data.SequentialSampler):
+    """``SequentialSampler`` whose next pass can drop its first indices (an unshuffled resume)."""
+
+    def resume(self, start, skip: int) -> None:
+        self._pending = (None, int(skip))
+
+    def __iter__(self):
+        _, skip = self._take_pending()
+        return iter(range(skip, len(self.data_source)))
+
+
+class ResumableDataLoader(torch.utils.data.DataLoader):
+    """A DataLoader that Lightning saves and restores (it has ``state_dict`` / ``load_state_dict``).
+
+    Lightning stores ``state_dict()`` in each checkpoint (``loops.fit_loop.state_dict.combined_loader``)
+    and calls ``load_state_dict`` when ``fit(ckpt_path=...)`` resumes, before the resumed epoch's
+    first batch is drawn. The state: where the interrupted epoch's order started, how many of its
+    samples were trained on (``progress()`` batches x batch size, read from the trainer: the loader
+    itself runs ahead of training), and the torch / Python / NumPy RNG states (dropout), all as
+    tensors and ints (``torch.load(weights_only=True)`` reads them). A resumed run then trains on
+    the same samples in the same order with the same random numbers as an uninterrupted one.
+    """
+
+    def __init__(self, *args, progress=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.progress = progress
+
+    def _reiterates_without_new_iterator(self) -> bool:
+        # persistent workers: the next epoch reuses the iterator (no new draw of its base seed)
+        return bool(self.persistent_workers and self.num_workers > 0)
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"rng": _rng_state()}
+        sampler = self.sampler
+        if isinstance(sampler, _SkipMixin):
+            batches = int(self.progress()) if self.progress is not None else 0
+            state["consumed"] = min(batches * int(self.batch_size or 1), len(self.dataset))
+            state["size"] = len(self.dataset)
+            if isinstance(sampler, ResumableRandomSampler) and sampler.epoch_start is not None:
+                state["epoch_start"] = sampler.epoch_start
+                if sampler.generator is not None:
+                    state["generator_now"] = sampler.generator.get_state()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        import warnings
+
+        sampler = self.sampler
+        consumed, size = int(state.get("consumed", 0)), int(state.get("size", len(self.dataset)))
+        if not isinstance(sampler, _SkipMixin):
+            if "consumed" in state and 0 < consumed < size:
+                warnings.warn(f"the checkpoint stopped {consumed} samples into an epoch, and this run's sampler "
+                              f"({type(sampler).__name__}) cannot resume part-way: the epoch restarts from its "
+                              f"first batch", stacklevel=2)
+        elif size != len(self.dataset):
+            raise ValueError(f"the checkpoint's training set had {size} samples, this run's has "
+                             f"{len(self.dataset)}: not the same data, the order cannot be resumed")
+        elif isinstance(sampler, ResumableRandomSampler) and "epoch_start" in state:
+            if consumed < size or sampler.generator is None:   # part-way: the same order, its first samples dropped
+                sampler.resume(state["epoch_start"], consumed if consumed < size else 0)
+                if consumed >= size:   # no generator: a new seed from the restored global RNG
+                    sampler._pending = None
+            else:   # the epoch was complete: the next one starts where the generator was
+                g = torch.Generator()
+                g.set_state(state["generator_now"])
+                if not self._reiterates_without_new_iterator():
+                    torch.empty((), dtype=torch.int64).random_(generator=g)   # the new iterator's base seed
+                sampler.resume({"generator": g.get_state()}, 0)
+        elif consumed < size:
+            sampler.resume(None, consumed)
+        if "rng" in state:
+            _set_rng_state(state["rng"])

@@ -34,6 +34,7 @@ from hilmd.batch import check_batch
 from hilmd.data.drama import build_rolisp, image_size
 from hilmd.data.frames import ClipLoader, FrameError, find_video
 from hilmd.data.rolisp import Skipped, load_rolisp
+from hilmd.scaleout import ResumableDataLoader, ResumableRandomSampler, ResumableSequentialSampler
 
 SPLITS = ("train", "val", "test")
 
@@ -217,13 +218,26 @@ class _ClipDataModule(L.LightningDataModule):
                 f"model.text_processor` or attach it to a Trainer whose LightningModule has `text_processor`")
         g = torch.Generator()
         g.manual_seed(self.shuffle_seed())
-        return DataLoader(
-            self.datasets[split], batch_size=self.batch_size if train else (self.eval_batch_size or self.batch_size),
-            shuffle=train and self.shuffle, generator=g,
+        common = dict(
+            batch_size=self.batch_size if train else (self.eval_batch_size or self.batch_size), generator=g,
             num_workers=self.num_workers, collate_fn=Collate(self.text_processor, self._runtime_skips),
             persistent_workers=self.num_workers > 0, pin_memory=self.pin_memory,
             worker_init_fn=_worker_init if self.num_workers > 0 else None, drop_last=False,
         )
+        ds = self.datasets[split]
+        if not train:
+            return DataLoader(ds, shuffle=False, **common)
+        # the training order resumes mid-epoch (a checkpoint stores where it was); uninterrupted, it is
+        # exactly DataLoader(shuffle=True, generator=g)'s order
+        sampler = ResumableRandomSampler(ds, generator=g) if self.shuffle else ResumableSequentialSampler(ds)
+        return ResumableDataLoader(ds, sampler=sampler, progress=self._train_batches_done, **common)
+
+    def _train_batches_done(self) -> int:
+        """Training batches of the current epoch already run (the one being checkpointed included)."""
+        trainer = self.trainer
+        if trainer is None:
+            return 0
+        return int(trainer.fit_loop.epoch_loop.batch_progress.current.processed)
 
     def shuffle_seed(self) -> int:
         """``seed`` if set, else the run's seed (``seed_everything`` sets ``PL_GLOBAL_SEED``), else 0:
