@@ -340,6 +340,28 @@ class HiLMD(L.LightningModule):
         result = super().load_state_dict(loadable, strict=False, assign=assign)
         return type(result)(missing, unexpected)
 
+    # where the frozen weights (left out of checkpoints) came from: hilmd/model/provenance.py
+    def frozen_origins(self) -> dict[str, dict]:
+        if getattr(self, "_frozen_origins", None) is None:   # frozen: computed once per model
+            from .provenance import frozen_origins
+
+            s = self.settings
+            paths = {"vision": s["vision"].pretrained, "llm": s["llm"].pretrained,
+                     "projection": s["projection"].pretrained, "hrs_encoder": s["spatial"].pretrained}
+            self._frozen_origins = frozen_origins(self, {k: local_path(v) for k, v in paths.items()})
+        return self._frozen_origins
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        from .provenance import KEY
+
+        checkpoint[KEY] = self.frozen_origins()
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        from .provenance import KEY, check_origins
+
+        if KEY in checkpoint:   # (checkpoints written before it was recorded cannot be checked)
+            check_origins(checkpoint[KEY], self.frozen_origins())
+
     # =========================================================================================
     # the model
     # =========================================================================================
