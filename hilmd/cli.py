@@ -35,7 +35,7 @@ setup_environment()
 
 from lightning.pytorch import Callback, LightningModule, Trainer  # noqa: E402
 from lightning.pytorch.callbacks import ModelCheckpoint  # noqa: E402
-from lightning.pytorch.cli import LightningCLI, SaveConfigCallback  # noqa: E402
+from lightning.pytorch.cli import LightningArgumentParser, LightningCLI, SaveConfigCallback  # noqa: E402
 from lightning.pytorch.loggers import CSVLogger, WandbLogger  # noqa: E402
 
 from hilmd.runinfo import run_info  # noqa: E402
@@ -124,21 +124,27 @@ class FinalCheckpoint(Callback):
             trainer.save_checkpoint(str(Path(trainer.default_root_dir) / "checkpoints" / "final.ckpt"))
 
 
+class ExactKeysParser(LightningArgumentParser):
+    """Exact keys only: argparse's prefix matching (``allow_abbrev``) would take
+    ``--model.init_args.spatial.num_p_adapter=2`` for ``num_p_adapters`` -- a typo in a sweep would
+    silently become another setting. jsonargparse builds the parsers of nested classes (the model's
+    ``init_args``) with the parser's own class, so they inherit this default."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 class HiLMDCLI(LightningCLI):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("save_config_callback", RunRecord)
         kwargs.setdefault("seed_everything_default", 0)
         kwargs.setdefault("subclass_mode_model", True)
         kwargs.setdefault("subclass_mode_data", True)
+        kwargs.setdefault("parser_class", ExactKeysParser)
         super().__init__(*args, **kwargs)
 
-    # -- parser settings: exact keys, checkpoints read as data -----------------------------------
-    def init_parser(self, **kwargs):
-        # exact keys only: argparse's prefix matching would take --model.init_args.spatial.num_p_adapter=2
-        # for num_p_adapters (a typo in a sweep silently becomes another setting)
-        kwargs.setdefault("allow_abbrev", False)
-        return super().init_parser(**kwargs)
-
+    # -- parser settings: checkpoints read as data ---------------------------------------------
     def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
         parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
         if "weights_only" in self._subcommand_method_arguments.get(subcommand, []):

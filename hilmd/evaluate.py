@@ -16,7 +16,17 @@ from hilmd.evaluation import DEFAULT_SIZE_BINS, METRIC_GROUPS, SpiceConfig, comp
 
 
 def _load(path: str, key: str):
-    data = json.loads(Path(path).read_text())
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise SystemExit(f"{path}: not UTF-8 text (byte {e.start}: {e.reason}); the {key} must be a UTF-8 "
+                         f"JSON file") from None
+    except OSError as e:
+        raise SystemExit(f"{path}: cannot read the {key} file: {e.strerror or e}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SystemExit(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
     if isinstance(data, dict) and key in data:
         data = data[key]
     if not isinstance(data, list):

@@ -11,7 +11,8 @@ Bad samples (missing / unreadable keyframe or video, empty caption, zero-area or
 malformed JSON, duplicate id): ``on_bad_sample="error"`` raises an error naming the file and the
 annotation; ``"skip"`` leaves them out and reports the counts when ``setup`` ends (files that
 exist but fail to decode are found when loaded: they are skipped in the collate function, counted
-across DataLoader workers and reported at ``teardown``).
+once per sample across DataLoader workers and epochs, and reported at ``teardown``, which writes
+``skips.json`` into the run directory (the trainer's ``default_root_dir``)).
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from hilmd.batch import check_batch
-from hilmd.data.drama import build_rolisp, image_size
+from hilmd.data.drama import build_rolisp, image_size, path_inside
 from hilmd.data.frames import ClipLoader, FrameError, find_video
-from hilmd.data.rolisp import Skipped, load_rolisp
+from hilmd.data.rolisp import RolispFormatError, Skipped, load_rolisp
 from hilmd.scaleout import ResumableDataLoader, ResumableRandomSampler, ResumableSequentialSampler
 
 SPLITS = ("train", "val", "test")
@@ -54,6 +55,12 @@ def _worker_init(_worker_id: int) -> None:
     import cv2
 
     cv2.setNumThreads(1)
+
+
+def bad_sample_flags(n: int):
+    """One flag per sample, shared with the DataLoader workers: set when the sample is skipped at load
+    time (so that a bad file is counted once, whichever worker and epoch meets it)."""
+    return mp.get_context().RawArray("b", max(n, 1))
 
 
 class Collate:
@@ -103,6 +110,7 @@ class ClipDataset(Dataset):
         # process; persistent workers keep them across epochs). k/255 is recomputed exactly as the
         # loader computes it, so a cached sample is bit-identical to a fresh one.
         self.cache: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = {} if cache_frames else None
+        self.bad = bad_sample_flags(len(samples))
 
     def __len__(self):
         return len(self.samples)
@@ -122,7 +130,9 @@ class ClipDataset(Dataset):
             video, hr = self._frames(i, s)
         except FrameError as e:
             if self.on_bad_sample == "skip":
-                warnings.warn(f"skipping sample: {e}", stacklevel=1)
+                if not self.bad[i]:   # warned and counted once per sample, not once per epoch
+                    self.bad[i] = 1
+                    warnings.warn(f"skipping sample: {e}", stacklevel=1)
                 return None
             raise
         box = s.get("box")
@@ -166,7 +176,6 @@ class _ClipDataModule(L.LightningDataModule):
         self.text_processor = None
         self.datasets: dict[str, ClipDataset] = {}
         self.skipped: dict[str, Skipped] = {}
-        self._runtime_skips = mp.get_context().Value("i", 0)
 
     # -- to implement ---------------------------------------------------------------------------
     def load_split(self, split: str, skipped: Skipped) -> list[dict]:
@@ -198,16 +207,39 @@ class _ClipDataModule(L.LightningDataModule):
                 raise ValueError(f"{type(self).__name__}: split {split!r} has no samples")
 
     def teardown(self, stage: str | None = None) -> None:
-        n = self._runtime_skips.value
+        n = self.skip_counts()["load_time"]
         if n:
             print(f"[{type(self).__name__}] skipped {n} samples whose frames could not be decoded "
                   f"(on_bad_sample=skip; the warnings name them)", file=sys.stderr)
+        self._write_skips()
+
+    def load_time_skips(self) -> dict[str, list]:
+        """{split: ids of the samples skipped at load time so far} (each sample once)."""
+        out = {}
+        for split, ds in self.datasets.items():
+            bad = getattr(ds, "bad", None)
+            if bad is not None:
+                out[split] = [ds.samples[i]["id"] for i in range(len(ds.samples)) if bad[i]]
+        return out
 
     def skip_counts(self) -> dict:
-        """Setup-time skips per split and reason, plus samples skipped at load time so far."""
+        """Setup-time skips per split and reason, plus the samples skipped at load time so far."""
         out = {s: dict(sk.counts) for s, sk in self.skipped.items()}
-        out["load_time"] = int(self._runtime_skips.value)
+        out["load_time"] = sum(len(v) for v in self.load_time_skips().values())
         return out
+
+    def _write_skips(self) -> None:
+        """``<run_dir>/skips.json``: what was left out, per split and reason, and the ids skipped at load time."""
+        trainer = self.trainer
+        if trainer is None or not self.skipped or trainer.global_rank != 0:
+            return
+        record = {"on_bad_sample": self.on_bad_sample,
+                  "setup": {s: {"counts": dict(sk.counts), "examples": dict(sk.examples)}
+                            for s, sk in self.skipped.items()},
+                  "load_time": self.load_time_skips()}
+        path = Path(trainer.default_root_dir) / "skips.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record, indent=1, default=str) + "\n")
 
     def _dataloader(self, split: str, train: bool) -> DataLoader:
         if split not in self.datasets:
@@ -220,7 +252,7 @@ class _ClipDataModule(L.LightningDataModule):
         g.manual_seed(self.shuffle_seed())
         common = dict(
             batch_size=self.batch_size if train else (self.eval_batch_size or self.batch_size), generator=g,
-            num_workers=self.num_workers, collate_fn=Collate(self.text_processor, self._runtime_skips),
+            num_workers=self.num_workers, collate_fn=Collate(self.text_processor),
             persistent_workers=self.num_workers > 0, pin_memory=self.pin_memory,
             worker_init_fn=_worker_init if self.num_workers > 0 else None, drop_last=False,
         )
@@ -396,7 +428,14 @@ class DramaRolispDataModule(_ClipDataModule):
         combined = self.drama_root / "combined"
         samples = []
         for a in anns:
-            kf = combined / a["image_id"].lstrip("/")
+            try:   # image_id is "/<seq>/<frame>/frame_<frame>.png", under combined/
+                kf = path_inside(combined, a["image_id"].lstrip("/"), "image_id")
+            except ValueError as e:
+                msg = f"{path}: annotation id {a['id']!r}: {e}"
+                if self.on_bad_sample == "error":
+                    raise RolispFormatError(msg) from e
+                skipped.add("path_outside_root", msg)
+                continue
             samples.append({"id": a["id"], "image_id": a["image_id"], "caption": a["caption"],
                             "box": [float(v) for v in a["boxes"]], "keyframe": kf, "video": find_video(kf.parent)})
         return check_files(samples, self.on_bad_sample, skipped, str(path))

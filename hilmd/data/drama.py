@@ -4,7 +4,8 @@
 [--suggestion-map F] [--paraphrases F] [--seed S]``
 
 1. reads ``RAW/integrated_output_v2.json`` (a list of records, file order kept);
-2. drops, in this order, records with ``Risk == "No"``, ``Caption`` ``"N/A"`` or empty, an empty
+2. refuses a record without ``Risk`` (or not Yes / No) or whose ``s3_fileUrl`` leaves ``RAW/combined``
+   (``..``), naming it; drops, in this order, records with ``Risk == "No"``, ``Caption`` ``"N/A"`` or empty, an empty
    ``geometry``, a missing keyframe ``RAW/combined/<rel>`` (``<rel>`` = what follows ``combined/``
    in ``s3_fileUrl``), and boxes of zero area after clipping; prints how many each filter dropped;
 3. splits the rest sequentially: the first ``int(0.70 n)`` train, up to ``int(0.85 n)`` val, the
@@ -89,6 +90,21 @@ def rel_path(url: str) -> str:
     return url.lstrip("/")
 
 
+def path_inside(root: str | Path, rel: str, what: str = "path") -> Path:
+    """``root / rel``, normalised; a ValueError when ``rel`` is absolute or its ``..`` leave ``root``.
+
+    Every file named by an annotation or a raw record goes through here: a record must not make a
+    loader read (or a builder stat) a file outside the data set's root."""
+    rel = str(rel)
+    base = os.path.normpath(str(root))
+    if os.path.isabs(rel):
+        raise ValueError(f"{what} {rel!r} is absolute; it must be relative to {base}")
+    out = os.path.normpath(os.path.join(base, rel))
+    if out != base and not out.startswith(base.rstrip(os.sep) + os.sep):
+        raise ValueError(f"{what} {rel!r} leaves {base}")
+    return Path(out)
+
+
 def image_size(path: str | Path) -> tuple[int, int]:
     """(width, height) of an image; read from the PNG header when it is a PNG (no decoding)."""
     with open(path, "rb") as f:
@@ -106,6 +122,8 @@ def image_size(path: str | Path) -> tuple[int, int]:
 
 def parse_geometry(geometry, where: str) -> tuple[float, float, float, float]:
     """min/max over the corner points; points are [x, y] of numbers or numeric strings."""
+    if any(isinstance(v, bool) for p in geometry if isinstance(p, (list, tuple)) for v in p):
+        raise DramaFormatError(f"{where}: geometry {geometry!r} holds booleans, not coordinates")
     try:
         pts = np.array([[float(p[0]), float(p[1])] for p in geometry], dtype=float)
     except (TypeError, ValueError, IndexError, KeyError) as e:
@@ -169,7 +187,10 @@ def build_rolisp(drama_root: str | os.PathLike, out: str | os.PathLike, intentio
         if not isinstance(r, dict):
             raise DramaFormatError(f"{src}: record #{k} is not an object")
         where = f"{src}: record #{k} ({r.get('s3_fileUrl', '?')})"
-        if _norm(r.get("Risk", "")) == "no":
+        if _norm(r.get("Risk", "")) not in ("yes", "no"):
+            raise DramaFormatError(f"{where}: 'Risk' must be \"Yes\" or \"No\", got "
+                                   f"{r['Risk']!r}" if "Risk" in r else f"{where}: no 'Risk'")
+        if _norm(r["Risk"]) == "no":
             dropped["risk_no"] += 1
             continue
         cap = r.get("Caption")
@@ -183,7 +204,10 @@ def build_rolisp(drama_root: str | os.PathLike, out: str | os.PathLike, intentio
         if "s3_fileUrl" not in r:
             raise DramaFormatError(f"{where}: no s3_fileUrl")
         rel = rel_path(r["s3_fileUrl"])
-        img = root / "combined" / rel
+        try:
+            img = path_inside(root / "combined", rel, "s3_fileUrl's keyframe")
+        except ValueError as e:
+            raise DramaFormatError(f"{where}: {e}") from e
         if not img.is_file():
             dropped["missing_keyframe"] += 1
             continue

@@ -10,7 +10,9 @@
 * Only what is needed is decoded: frames before the last needed index are ``grab()``-bed, only the
   needed ones ``retrieve()``-d, and reading stops there.
 
-A missing or unreadable file raises :class:`FrameError` naming the file and the annotation id.
+A missing or unreadable file, a truncated GIF (no trailer byte), a clip with fewer decodable frames
+than its container declares or than the L frames it must give, raise :class:`FrameError` naming
+the file and the annotation id.
 Arrays are RGB float32 in [0, 1], ``K×3×S×S``; no mean / std normalisation (each encoder does its
 own).
 """
@@ -86,6 +88,18 @@ def read_image(path: Path, ann_id) -> np.ndarray:
     return img
 
 
+def check_gif_complete(path: Path, ann_id) -> None:
+    """A GIF ends with its trailer byte (0x3B). A truncated one lacks it, and OpenCV decodes what is
+    left without an error: fewer frames (the clip is then built from repeats), the last one half
+    garbage. GIFs declare no frame count, so the trailer is what tells a truncated file."""
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - 64))
+        tail = f.read().rstrip(b"\0")
+    if not tail.endswith(b";"):
+        raise FrameError(f"truncated video {path}: the GIF has no trailer, its last frames are missing or "
+                         f"partly decoded (annotation {ann_id!r})")
+
+
 def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
     """Open a clip once: n = its frame count, then decode only ``indices_for(n)``.
 
@@ -95,6 +109,8 @@ def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
     """
     if not path.is_file():
         raise FrameError(f"missing video {path} (annotation {ann_id!r})")
+    if path.suffix.lower() == ".gif":
+        check_gif_complete(path, ann_id)
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -142,7 +158,18 @@ class ClipLoader:
 
     def load(self, keyframe: Path | None, video: Path | None, ann_id, frames: list[Path] | None = None):
         """keyframe: the full-resolution last frame (PNG) or None; video: the clip file, or
-        ``frames``: the clip as a list of image files. Returns (video L×3×S×S, hr K×3×H×H)."""
+        ``frames``: the clip as a list of image files. Returns (video L×3×S×S, hr K×3×H×H).
+        Any decoding failure is a :class:`FrameError` naming the files and the annotation."""
+        try:
+            return self._load(keyframe, video, ann_id, frames)
+        except FrameError:
+            raise
+        except (cv2.error, ValueError) as e:   # e.g. a frame OpenCV returns empty, a clip without frames
+            files = video if frames is None else f"{len(frames)} frames from {frames[0] if frames else '?'}"
+            raise FrameError(f"cannot decode {files} / keyframe {keyframe} (annotation {ann_id!r}): "
+                             f"{type(e).__name__}: {e}") from e
+
+    def _load(self, keyframe, video, ann_id, frames):
         if frames is not None:
             n = len(frames)
             vi, hi = video_indices(n, self.num_frames), hr_indices(n, self.hr_frame, self.num_hr_frames)
@@ -162,6 +189,9 @@ class ClipLoader:
                               | {i for i in hi if not (i == n - 1 and keyframe is not None)})
 
             cache, n = read_video(video, need, ann_id)
+            if n < self.num_frames:
+                raise FrameError(f"short video {video}: {n} frames decode, the clip needs {self.num_frames} "
+                                 f"(annotation {ann_id!r})")
             vi, hi = video_indices(n, self.num_frames), hr_indices(n, self.hr_frame, self.num_hr_frames)
             cache_hr = dict(cache)
             if keyframe is not None and n - 1 in hi:

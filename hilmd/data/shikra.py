@@ -32,7 +32,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from hilmd.data.datamodule import _ClipDataModule, _expand, file_lock
+from hilmd.data.datamodule import _ClipDataModule, _expand, bad_sample_flags, file_lock
+from hilmd.data.drama import path_inside
 from hilmd.data.frames import FrameError, resize, to_tensor
 from hilmd.data.rolisp import RolispFormatError, Skipped
 
@@ -101,7 +102,10 @@ def load_rd(path: Path, image_root: Path, on_bad_sample: str, skipped: Skipped, 
             missing = [key for key in ("img_path", "boxes", "question", answer_field) if key not in r]
             if missing:
                 raise RolispFormatError(f"{where}: lacks keys {missing}")
-            img = image_root / r["img_path"]
+            try:
+                img = path_inside(image_root, r["img_path"], "img_path")
+            except (ValueError, TypeError) as e:
+                raise RolispFormatError(f"{where}: {e}") from e
             if not img.is_file():
                 raise FrameError(f"{where}: missing image {img}")
             hdr = cv2.imread(str(img))
@@ -110,7 +114,10 @@ def load_rd(path: Path, image_root: Path, on_bad_sample: str, skipped: Skipped, 
             h, w = hdr.shape[:2]
             boxes = []
             for b in r["boxes"]:
-                if len(b) != 4 or not (b[2] > b[0] and b[3] > b[1]):
+                if (not isinstance(b, list) or len(b) != 4
+                        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in b)):
+                    raise RolispFormatError(f"{where}: box {b!r} is not 4 numbers [x1, y1, x2, y2]")
+                if not (b[2] > b[0] and b[3] > b[1]):
                     raise RolispFormatError(f"{where}: box {b} has zero area or is not [x1, y1, x2, y2]")
                 boxes.append(normalize_box(b, w, h))
             q = fill_boxes(r["question"], r.get("question_boxes_seq"), boxes, where + " (question)")
@@ -135,6 +142,7 @@ class ImageDataset(Dataset):
     def __init__(self, samples, video_size, num_frames, hr_size, on_bad_sample):
         self.samples, self.video_size, self.num_frames = samples, video_size, num_frames
         self.hr_size, self.on_bad_sample = hr_size, on_bad_sample
+        self.bad = bad_sample_flags(len(samples))
 
     def __len__(self):
         return len(self.samples)
@@ -147,7 +155,9 @@ class ImageDataset(Dataset):
             if self.on_bad_sample == "skip":
                 import warnings
 
-                warnings.warn(f"skipping sample: {err}", stacklevel=1)
+                if not self.bad[i]:
+                    self.bad[i] = 1
+                    warnings.warn(f"skipping sample: {err}", stacklevel=1)
                 return None
             raise err
         sq = pad_to_square(img)

@@ -35,7 +35,7 @@ import sys
 from pathlib import Path
 
 from hilmd.data.datamodule import SPLITS, _ClipDataModule, _expand, check_files, file_lock
-from hilmd.data.drama import split_counts
+from hilmd.data.drama import path_inside, split_counts
 from hilmd.data.frames import find_video
 from hilmd.data.rolisp import RolispFormatError, Skipped
 
@@ -159,7 +159,8 @@ class TrajectoryQADataModule(_ClipDataModule):
             else:
                 wps = s["waypoints"]
                 ok = isinstance(wps, list) and all(isinstance(p, (list, tuple)) and len(p) == 2 and
-                                                   all(isinstance(v, (int, float)) and math.isfinite(v) for v in p)
+                                                   all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                                       for v in p)
                                                    for p in wps)
                 if not ok:
                     bad = ("malformed_waypoints", f"{where}: waypoints must be a list of [x, y] numbers")
@@ -167,16 +168,20 @@ class TrajectoryQADataModule(_ClipDataModule):
                     bad = ("too_few_waypoints", f"{where}: {len(wps)} waypoints, {self.num_waypoints} needed")
                 elif not (s.get("video") or s.get("frames")):
                     bad = ("missing_video", f"{where}: needs 'video' or 'frames'")
+            if bad is None:
+                root = self.image_root
+                try:   # every file inside image_root
+                    kf = path_inside(root, s["keyframe"], "keyframe") if s.get("keyframe") else None
+                    video = path_inside(root, s["video"], "video") if s.get("video") else None
+                    frames = [path_inside(root, f, "frame") for f in s["frames"]] if s.get("frames") else None
+                except (ValueError, TypeError) as e:
+                    bad = ("path_outside_root", f"{where}: {e}")
             if bad is not None:
                 if self.on_bad_sample == "error":
                     raise RolispFormatError(bad[1])
                 skipped.add(*bad)
                 continue
             seen.add(s["id"])
-            root = self.image_root
-            kf = root / s["keyframe"] if s.get("keyframe") else None
-            video = root / s["video"] if s.get("video") else None
-            frames = [root / f for f in s["frames"]] if s.get("frames") else None
             if video is None and frames is None and kf is not None:
                 video = find_video(kf.parent)
             out.append({"id": s["id"], "image_id": s.get("image_id", s.get("keyframe") or s.get("video")),

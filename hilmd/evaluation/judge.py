@@ -6,7 +6,8 @@ The paper's own prompt is a figure that is not in its source; the prompt here is
 Any OpenAI-compatible chat-completions endpoint works. Settings from the environment:
 ``HILMD_JUDGE_URL`` (the endpoint, e.g. ``https://api.openai.com/v1/chat/completions``; a URL ending in
 ``/v1`` gets ``/chat/completions`` appended), ``HILMD_JUDGE_KEY`` (sent as ``Authorization: Bearer``;
-never logged, printed, cached or written), ``HILMD_JUDGE_MODEL`` (default ``gpt-4o``),
+never logged, printed, cached or written, and never sent elsewhere: redirects are not followed, an
+HTTP 3xx stops the run), ``HILMD_JUDGE_MODEL`` (default ``gpt-4o``),
 ``HILMD_JUDGE_CACHE`` (cache folder; default ``$HILMD_HOME/cache/judge`` or ``~/.cache/hilmd/judge``).
 HTTP uses only ``urllib`` (no new dependency).
 
@@ -172,6 +173,18 @@ def build_messages(prediction: str, reference: str) -> list[dict]:
             {"role": "user", "content": USER_TEMPLATE.format(prediction=prediction, reference=reference)}]
 
 
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    """Follows no redirect. urllib would follow a 301/302/303 to any host, headers included: the
+    ``Authorization: Bearer <key>`` would go to whoever the endpoint (or a proxy, a typo'd URL)
+    redirects to. The 3xx comes back as an HTTPError and stops the run."""
+
+    def redirect_request(self, req, fp, code, msg, headers, newurl):
+        return None
+
+
+_OPENER = urllib.request.build_opener(_NoRedirect)
+
+
 def _post(cfg: JudgeConfig, prediction: str, reference: str) -> str:
     """One chat-completions request with retries and back-off; returns the reply text."""
     body = json.dumps({"model": cfg.model, "messages": build_messages(prediction, reference),
@@ -185,10 +198,14 @@ def _post(cfg: JudgeConfig, prediction: str, reference: str) -> str:
             time.sleep(cfg.backoff * 2 ** (attempt - 1))
         req = urllib.request.Request(cfg.endpoint, data=body, headers=headers, method="POST")
         try:
-            with urllib.request.urlopen(req, timeout=cfg.timeout) as r:
+            with _OPENER.open(req, timeout=cfg.timeout) as r:
                 data = json.loads(r.read().decode("utf-8"))
             return str(data["choices"][0]["message"]["content"])
         except urllib.error.HTTPError as e:
+            if 300 <= e.code < 400:
+                raise JudgeError(f"judge endpoint {cfg.endpoint} answered HTTP {e.code} (a redirect to "
+                                 f"{e.headers.get('Location')!r}), which is not followed: the key is sent to the "
+                                 f"configured URL only; set {JudgeConfig.ENV_URL} to the final URL") from None
             if e.code in _FATAL_STATUS:
                 raise JudgeError(f"judge endpoint {cfg.endpoint} answered HTTP {e.code} {e.reason} "
                                  f"(check {JudgeConfig.ENV_URL}, {JudgeConfig.ENV_MODEL}, {JudgeConfig.ENV_KEY})") from None
