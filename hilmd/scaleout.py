@@ -338,10 +338,10 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
     def state_dict(self) -> dict[str, Any]:
         state: dict[str, Any] = {"rng": _rng_state()}
         sampler = self.sampler
+        batches = int(self.progress()) if self.progress is not None else 0
+        state["consumed"] = min(batches * int(self.batch_size or 1), len(self.dataset))
+        state["size"] = len(self.dataset)
         if isinstance(sampler, _SkipMixin):
-            batches = int(self.progress()) if self.progress is not None else 0
-            state["consumed"] = min(batches * int(self.batch_size or 1), len(self.dataset))
-            state["size"] = len(self.dataset)
             if isinstance(sampler, ResumableRandomSampler) and sampler.epoch_start is not None:
                 state["epoch_start"] = sampler.epoch_start
                 if sampler.generator is not None:
@@ -353,8 +353,8 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
 
         sampler = self.sampler
         consumed, size = int(state.get("consumed", 0)), int(state.get("size", len(self.dataset)))
-        if not isinstance(sampler, _SkipMixin):
-            if "consumed" in state and 0 < consumed < size:
+        if not isinstance(sampler, _SkipMixin):   # e.g. the DistributedSampler Lightning puts in under DDP
+            if 0 < consumed < size:
                 warnings.warn(f"the checkpoint stopped {consumed} samples into an epoch, and this run's sampler "
                               f"({type(sampler).__name__}) cannot resume part-way: the epoch restarts from its "
                               f"first batch", stacklevel=2)

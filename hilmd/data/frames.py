@@ -100,6 +100,11 @@ def check_gif_complete(path: Path, ann_id) -> None:
                          f"partly decoded (annotation {ann_id!r})")
 
 
+def _check_complete(path: Path, ann_id) -> None:
+    if path.suffix.lower() == ".gif":
+        check_gif_complete(path, ann_id)
+
+
 def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
     """Open a clip once: n = its frame count, then decode only ``indices_for(n)``.
 
@@ -109,8 +114,6 @@ def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
     """
     if not path.is_file():
         raise FrameError(f"missing video {path} (annotation {ann_id!r})")
-    if path.suffix.lower() == ".gif":
-        check_gif_complete(path, ann_id)
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -125,6 +128,7 @@ def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
                 frames.append(f)
             if not frames:
                 raise FrameError(f"unreadable video {path}: no frame decodes (annotation {ann_id!r})")
+            _check_complete(path, ann_id)
             return {i: frames[i] for i in set(indices_for(len(frames)))}, len(frames)
         want = set(indices_for(n))
         last, out, i = max(want), {}, 0
@@ -140,6 +144,7 @@ def read_video(path: Path, indices_for, ann_id) -> tuple[dict, int]:
         if not want.issubset(out):
             raise FrameError(f"unreadable video {path}: {i} of its {n} frames decode, index {last} is needed "
                              f"(annotation {ann_id!r})")
+        _check_complete(path, ann_id)
         return out, n
     finally:
         cap.release()
