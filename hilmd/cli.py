@@ -155,9 +155,10 @@ class HiLMDCLI(LightningCLI):
 
     def add_arguments_to_parser(self, parser) -> None:
         parser.add_argument("--run_dir", type=str | None, default=None, help="this run's own directory")
-        parser.add_argument("--checkpoint_every", type=int, default=0,
-                            help="fit: <run_dir>/checkpoints/last.ckpt every N optimizer steps (0: off), "
-                                 "to resume with --ckpt_path")
+        parser.add_argument("--checkpoint_every", type=int, default=100,
+                            help="fit: <run_dir>/checkpoints/last.ckpt every N optimizer steps, to resume with "
+                                 "--ckpt_path (0: off; a trainer config's own ModelCheckpoint with save_last, "
+                                 "e.g. configs/trainer/*.yaml, takes its place)")
         parser.add_argument("--test_after_fit", type=bool, default=False, help="test the final weights after fit")
         parser.add_argument("--wandb", type=WandbSettings, default=WandbSettings(), help="W&B logging")
 
@@ -263,16 +264,26 @@ def _differences(saved: dict, given: dict, prefix: str = "") -> list[str]:
 
 
 def _add_periodic_checkpoint(trainer: Trainer, every: int) -> None:
-    """``--checkpoint_every N``: ``checkpoints/last.ckpt`` after every N optimizer steps (mid-epoch too)."""
+    """``--checkpoint_every N`` (default 100): ``checkpoints/last.ckpt`` after every N optimizer steps
+    (mid-epoch too). A default, not a scale key: the sweep runner keys its cells on the overlays'
+    contents, and runs shorter than N steps (the smoke scale) write none."""
     if every < 0:
         raise ValueError(f"--checkpoint_every must be >= 0, got {every}")
     if not every:
         return
     if any(isinstance(cb, ModelCheckpoint) and cb.save_last for cb in trainer.checkpoint_callbacks):
-        warnings.warn(f"checkpoint_every={every} is ignored: the trainer config has its own ModelCheckpoint "
-                      f"with save_last (e.g. configs/trainer/*.yaml)", stacklevel=2)
-        return
-    trainer.callbacks.append(ModelCheckpoint(every_n_train_steps=every, save_last=True, save_top_k=0))
+        return   # the trainer config's own periodic checkpoint (the paper scale: every 500 steps)
+    trainer.callbacks.append(ResumeCheckpoint(every_n_train_steps=every, save_last=True, save_top_k=0))
+
+
+class ResumeCheckpoint(ModelCheckpoint):
+    """``last.ckpt`` every N steps (and at epoch ends); deleted when fit finishes and ``final.ckpt``,
+    which holds the same state, is written (a sweep then keeps one checkpoint per cell, not two)."""
+
+    def on_train_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        final = Path(trainer.default_root_dir) / "checkpoints" / "final.ckpt"
+        if trainer.is_global_zero and not trainer.interrupted and final.is_file() and self.last_model_path:
+            Path(self.last_model_path).unlink(missing_ok=True)
 
 
 def _csv_logger(run_dir: Path, resume_from: str | None) -> CSVLogger:

@@ -54,8 +54,6 @@ data:
     eval_batch_size: 32   # test generation in fewer calls (same captions and boxes as batch 8)
     num_workers: 1
     cache_frames: true  # decoded frames kept in memory after the first epoch (~120 MB)
-# checkpoints/last.ckpt every 100 optimizer steps: a killed run resumes exactly (README, "Resuming a run")
-checkpoint_every: 100
 trainer:
   accelerator: cpu
   devices: 1
