@@ -16,6 +16,11 @@
   policy around the transformer blocks of the ViT, the Q-Former and the LLM, so that the frozen 7B
   LLM is sharded block by block instead of gathered whole.
 
+* Exact resume: the DataModules train from a ``ResumableDataLoader`` over a
+  ``ResumableRandomSampler`` (RandomSampler's order, uninterrupted; Lightning saves and restores the
+  loader's state, so ``fit --ckpt_path`` resumes mid-epoch on the same samples with the same RNG).
+  ``ResumableSampler`` + ``ResumableSampling`` serve loops with ``use_distributed_sampler=False``.
+
 Activation checkpointing of the ViT is a *model* setting (``model.init_args.vision.
 gradient_checkpointing``, see docs/profile.md): the ViT is frozen and stays in eval mode, so the
 strategy's checkpointing (which checks ``training``) is not the right tool for it.

@@ -55,7 +55,7 @@ def test_checkpoint_saves_reloads_and_generates_the_same(tmp_path, monkeypatch):
 
     path = tmp_path / "model.ckpt"
     trainer.save_checkpoint(path)
-    state = torch.load(path, weights_only=False)["state_dict"]
+    state = torch.load(path, weights_only=True)["state_dict"]
     assert not any(k.startswith(("vision.vit.", "llm.model.")) for k in state)    # trainable only
     trainable = {n for g in model.trainable_parameter_groups().values() for n, _ in g}
     assert trainable <= set(state)

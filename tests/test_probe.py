@@ -91,7 +91,7 @@ def test_load_run_gives_the_trained_weights_and_leaves_no_run_directory_behind(t
     _, run = fit_smoke(tmp_path, monkeypatch, steps=1)
     monkeypatch.delenv(RUN_DIR_ENV, raising=False)
     model, dm = load_run(run)
-    saved = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=False)["state_dict"]
+    saved = torch.load(run / "checkpoints" / "final.ckpt", map_location="cpu", weights_only=True)["state_dict"]
     state = model.state_dict()
     assert saved and all(torch.equal(state[k], v) for k, v in saved.items())
     assert not model.training and dm.text_processor is model.text_processor
