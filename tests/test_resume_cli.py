@@ -62,3 +62,26 @@ def test_killed_fit_resumed_with_the_readme_command_equals_uninterrupted(data_an
     # the resumed metrics.csv holds the steps before the checkpoint, then the resumed ones: the same file
     assert (run / "csv" / "metrics.csv").read_text() == (full / "csv" / "metrics.csv").read_text()
     assert "not resumable" not in r.stderr   # Lightning's warning for a loader without state
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_resumable_sampler_draws_exactly_what_random_sampler_draws(workers):
+    """Uninterrupted, the DataModules' loader gives DataLoader(shuffle=True, generator=g)'s batches:
+    whole epochs and epochs cut short (max_steps), with and without (persistent) workers."""
+    import itertools
+
+    from torch.utils.data import DataLoader
+
+    from hilmd.scaleout import ResumableDataLoader, ResumableRandomSampler
+
+    data = list(range(10))
+    kw = dict(batch_size=4, num_workers=workers, persistent_workers=workers > 0)
+    g1, g2 = torch.Generator(), torch.Generator()
+    plain = DataLoader(data, shuffle=True, generator=g1, **kw)
+    ours = ResumableDataLoader(data, sampler=ResumableRandomSampler(data, generator=g2), generator=g2, **kw)
+    for take in (None, 2):   # whole epochs, then two batches an epoch
+        g1.manual_seed(3)
+        g2.manual_seed(3)
+        a = [[b.tolist() for b in itertools.islice(plain, take)] for _ in range(3)]
+        b = [[b.tolist() for b in itertools.islice(ours, take)] for _ in range(3)]
+        assert a == b and a[0] != a[1]
