@@ -364,7 +364,7 @@ class HiLMD(L.LightningModule):
         mask = input_ids == self.text_processor.image_token_id
         per_row = mask.sum(dim=1)
         b, n = z_v.shape[:2]
-        if int(mask.sum()) != b * n or bool((per_row != n).any()):
+        if not mask.is_meta and (int(mask.sum()) != b * n or bool((per_row != n).any())):
             raise ValueError(
                 f"visual placeholders {per_row.tolist()} per row do not match {n} visual tokens per sample "
                 f"(B x N_v = {b} x {n} = {b * n})"
@@ -414,7 +414,9 @@ class HiLMD(L.LightningModule):
                     h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             has_box = batch["has_box"]
-            if bool(has_box.any()):
+            if has_box.is_meta:   # a batch of shapes only (hilmd.meta): every sample has a box
+                losses.update(self.detector.loss(det_out, batch["box"].float()))
+            elif bool(has_box.any()):
                 sel = {k: v[has_box] for k, v in det_out.items()}
                 losses.update(self.detector.loss(sel, batch["box"][has_box].float()))
             else:  # keep every detector parameter in the graph (DDP) with a zero loss

@@ -55,7 +55,7 @@ class ExtendedEmbedding(nn.Module):
         added = self.added[0]
         is_new = ids >= added.base_vocab
         out = self.base(ids.clamp(max=added.base_vocab - 1))
-        if is_new.any():
+        if is_new.is_meta or is_new.any():
             new = added.embed.to(out.dtype)[(ids - added.base_vocab).clamp(min=0)]
             out = torch.where(is_new[..., None], new, out)
         return out
