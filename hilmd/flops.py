@@ -41,7 +41,7 @@ aten = torch.ops.aten
 
 Counting = Literal["flops", "macs"]
 
-__all__ = ["ATTENTION_FORMULAS", "FlopCount", "count_flops", "flops_of", "Counting"]
+__all__ = ["ATTENTION_FORMULAS", "FlopCount", "count_flops", "flops_of", "module_total", "Counting"]
 
 
 def _sdpa_forward(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs) -> int:
@@ -105,6 +105,26 @@ class FlopCount:
         """Total under module path ``prefix`` (as FlopCounterMode names it: the root module's class
         name first when the model was called as a module)."""
         return sum(self.raw.get(prefix, {}).values()) // self.divisor
+
+
+#: the module types a hook-based counter (thop, ptflops: ``nn.Linear`` / ``nn.Conv`` hooks) sees
+WEIGHT_MODULES = (torch.nn.Linear, torch.nn.Conv1d, torch.nn.Conv2d, torch.nn.Conv3d)
+
+
+def module_total(fc: FlopCount, model: torch.nn.Module, keep=None) -> int:
+    """What a hook-based counter reports: the FLOPs (or MACs) run *inside* the ``forward`` of the
+    model's ``nn.Linear`` / ``nn.Conv`` modules, nothing else -- no attention matmuls, and no
+    projection computed functionally with a module's weight (``F.linear(x, self.qkv.weight)``,
+    ``nn.MultiheadAttention``'s in- and out-projections). ``keep(name, module)`` drops modules
+    more (e.g. a Linear the original code calls functionally). ``model`` is the module that was
+    called inside the :func:`count_flops` block."""
+    root = type(model).__name__
+    mods = fc.by_module()
+    total = 0
+    for name, mod in model.named_modules():
+        if name and isinstance(mod, WEIGHT_MODULES) and (keep is None or keep(name, mod)):
+            total += mods.get(f"{root}.{name}", 0)
+    return total
 
 
 @contextmanager

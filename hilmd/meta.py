@@ -251,16 +251,30 @@ def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root)
     return True
 
 
-def build_meta(init_args: dict[str, Any], class_path: str = "hilmd.model.HiLMD", rewrite: bool = True):
-    """The model of ``model.init_args`` on the meta device (weights paths rewritten unless told not to)."""
+def build_meta(init_args: dict[str, Any], class_path: str = "hilmd.model.HiLMD", rewrite: bool = True,
+               attn: str | None = "eager", device: str | torch.device = "meta"):
+    """The model of ``model.init_args`` on the meta device (weights paths rewritten unless told not to).
+
+    ``attn``: the attention implementation of every transformers part. ``eager`` (the default) is
+    the one that runs on meta tensors -- SDPA's mask preparation asks ``.item()`` of the padding mask
+    -- and the one of the 2023 LAVIS / MiniGPT-4 code (attention probabilities materialised);
+    ``None`` keeps the model's own. ``device`` builds on another device instead (random weights).
+    """
     import importlib
+
+    from transformers import PreTrainedModel
 
     if rewrite:
         init_args, _ = without_weights(init_args)
     module, _, name = class_path.rpartition(".")
     cls = getattr(importlib.import_module(module), name)
-    with torch.device("meta"):
-        return cls(**init_args)
+    with torch.device(device):
+        model = cls(**init_args)
+    if attn is not None:
+        for m in model.modules():
+            if isinstance(m, PreTrainedModel):
+                m.config._attn_implementation = attn
+    return model
 
 
 # -- a batch of the model's shapes --------------------------------------------------------------------
@@ -271,13 +285,16 @@ EXAMPLE_ANSWER = ("There is a pedestrian crossing the road in front of the ego c
 
 def example_batch(model, batch_size: int = 1, hr_size: int | None = 1000, num_hr_frames: int = 1,
                   answer: str = EXAMPLE_ANSWER, device: str | torch.device = "meta",
-                  dtype: torch.dtype = torch.float32) -> dict:
-    """A training batch for ``model`` (a built ``HiLMD``): random frames at the model's video size,
-    ``num_hr_frames`` HR frames of ``hr_size``², the prompt and ``answer`` through its own text
-    processor (so the LLM reads exactly the tokens training gives it), one box per sample."""
+                  dtype: torch.dtype = torch.float32, video_size: int | None = None,
+                  num_frames: int | None = None) -> dict:
+    """A training batch for ``model`` (a built ``HiLMD``): ``num_frames`` random frames of
+    ``video_size``² (default: the model's own), ``num_hr_frames`` HR frames of ``hr_size``², the
+    prompt and ``answer`` through its own text processor (so the LLM reads exactly the tokens
+    training gives it), one box per sample."""
     b = batch_size
     text = model.text_processor([answer] * b, [[0.4, 0.4, 0.6, 0.7]] * b)
-    size, frames = model.vision.image_size, model.vision.input_frames
+    size = video_size or model.vision.image_size
+    frames = num_frames or model.vision.input_frames
     g = torch.Generator().manual_seed(0)
     batch = {
         "video": torch.rand(b, frames, 3, size, size, generator=g),

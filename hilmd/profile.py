@@ -1,22 +1,23 @@
-"""FLOPs and training memory against input resolution at the paper's model sizes (Fig. compare).
+"""FLOPs and training memory against input resolution: the real HiLMD at paper size (Fig. compare).
 
-    python -m hilmd.profile --resolutions 224 336 400 448 672 1000 [--json] [--out results/profile]
+    python -m hilmd.profile --resolutions 224 336 400 448 672 1000 [--counting flops|macs]
+        [--hrs-encoder hrs_resnet|resnet50|...] [--text full|visual] [--json] [--out results/profile]
     python -m hilmd.profile --params
+    python -m hilmd.profile --reading        # which counting reproduces the paper's numbers
 
-Every model is built on the ``meta`` device from configs: no weights, no memory, seconds. The
-parts are the project's own modules (``hilmd.model``: ``TemporalStream`` with ``STAdapter`` /
-``PAdapter``, ``HRSEncoder`` with the ResNet-50 backbone, ``QFormerProjection``, the query-aware
-detector) around transformers' ``Blip2VisionModel`` (EVA-CLIP ViT-g/14 of MiniGPT-4),
-``Blip2QFormerModel`` and ``LlamaForCausalLM`` (Vicuna-7B shapes).
+The model is ``hilmd.model.HiLMD`` itself, from ``configs/hilmd.yaml`` + ``configs/data/drama.yaml``
++ ``configs/scale/paper.yaml`` resolved by the CLI's parser, built on the ``meta`` device by
+``hilmd.meta`` (the weights paths become the releases' configs: EVA-CLIP ViT-g/14, BLIP-2's
+Q-Former, Vicuna-7B), and fed one training batch of the paper's shapes (``hilmd.meta.example_batch``:
+batch 1, L = 5 frames, the prompt and a ROLISP answer through the model's own text processor):
+``HiLMD.forward``, i.e. the caption loss and the detector's, exactly as training runs it.
 
-Two models, one forward pass each (batch 1, L = 5 frames, ``text_tokens`` prompt+answer tokens):
+Two rows of ``sweeps/resolution.yaml`` at every resolution R:
 
-* ``baseline`` at resolution R: the ST-Adapter model (temporal stream without the spatial stream)
-  fed the 5-frame video at R² (the ViT's position embeddings are built for the (R // 14)² grid,
-  which is what interpolating them costs in FLOPs and memory: the same shapes), Q-Former, LLM and
-  the query-aware detector on the visual tokens Z_v.
-* ``hilmd`` at R: the 5 x 224² video through the same stream, one HR frame at R² through the
-  ResNet-50 HRS encoder, 3 P-Adapters, the LLM and the query-aware detector on I.
+* ``baseline`` at R: ST-Adapters, no spatial stream, the 5-frame video at R² (``vision.input_size:
+  R``: the ViT's position embeddings interpolated to the (R // 14)² grid), the detector on Z_v;
+* ``hilmd`` at R: the 5 x 224² video, one R² HR frame through the HRS encoder (the config's, the
+  paper's CNN; ``--hrs-encoder`` for Table HRES's), 3 P-Adapters, the detector on I.
 
 Training memory (GB = 2^30 bytes) is an estimate with the method stated in ``MEMORY_METHOD``.
 """
@@ -26,15 +27,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from torch import nn
 
-from hilmd.flops import Counting, count_flops
+from hilmd.flops import Counting, count_flops, module_total
 
 # -- the paper's numbers (Fig. compare, Table training, §3.2) -------------------------------------
 PAPER_FLOPS_1E10 = {"baseline": {224: 156.9, 1000: 2040.2}}
@@ -48,205 +48,114 @@ MEMORY_METHOD = (
     "weights: frozen parameters in bf16 (2 B); trainable parameters in fp32 (4 B) with fp32 "
     "gradients (4 B) and AdamW's two fp32 moments (8 B), i.e. 16 B per trainable parameter "
     "(bf16-mixed training); activations: the bytes of every tensor autograd saves for backward "
-    "during one bf16 forward pass (saved_tensors_hooks on meta tensors, deduplicated by storage, "
+    "during one bf16 training forward pass of HiLMD (saved_tensors_hooks on meta tensors, deduplicated by storage, "
     "parameters excluded), with eager attention (probabilities materialised, as in the 2023 "
     "MiniGPT-4 / LAVIS code the paper builds on). Not included: CUDA context and allocator "
     "overhead (about 0.5-1 GB), transient buffers of the backward pass."
 )
 
 
-# -- paper-size configuration --------------------------------------------------------------------
-@dataclass
-class PaperSize:
-    """Shapes of the paper's setting (MiniGPT-4 backbone, §4.1). Only shapes matter here."""
-
-    frames: int = 5
-    video_size: int = 224
-    text_tokens: int = 64  # prompt + answer tokens beside the visual tokens (a ROLISP caption is ~40)
-    vit: dict = field(
-        default_factory=lambda: dict(
-            hidden_size=1408,
-            num_hidden_layers=39,
-            num_attention_heads=16,
-            intermediate_size=6144,
-            patch_size=14,
-            image_size=224,
-            qkv_bias=True,
-            layer_norm_eps=1e-6,
-        )
-    )
-    qformer: dict = field(
-        default_factory=lambda: dict(
-            hidden_size=768,
-            num_hidden_layers=12,
-            num_attention_heads=12,
-            intermediate_size=3072,
-            cross_attention_frequency=2,
-        )
-    )
-    num_query_tokens: int = 32
-    llm: dict = field(
-        default_factory=lambda: dict(
-            hidden_size=4096,
-            num_hidden_layers=32,
-            num_attention_heads=32,
-            num_key_value_heads=32,
-            intermediate_size=11008,
-            vocab_size=32000,
-            max_position_embeddings=2048,
-        )
-    )
-    hrs_encoder: str = "resnet50"
-    hrs_dim: int = 256
-    num_scales: int = 3
-    num_p_adapters: int = 3
-    p_adapter_heads: int = 8
-    st_adapter_dim: int = 384
-    lora_r: int = 8
-    lora_alpha: int = 16
-    lora_target_modules: tuple[str, ...] = ("q_proj", "v_proj")
+# -- the real model at paper size ------------------------------------------------------------------------
+PAPER_CONFIGS = ("configs/hilmd.yaml", "configs/data/drama.yaml", "configs/scale/paper.yaml")
+VIDEO_SIZE = 224
+#: ``--text visual``: the LLM reads the visual tokens, a bos and a one-word answer only
+VISUAL_ONLY = {"prompt": {"text": "", "template": "{image}{prompt}"}, "answer": "Stop."}
 
 
-# -- building the models on meta -----------------------------------------------------------------
-class ProfiledModel(nn.Module):
-    """The forward pass of one training step (no data, no tokenizer): what the profile counts."""
-
-    def __init__(
-        self, size: PaperSize, kind: str, resolution: int, attn: str = "eager", training: str = "frozen"
-    ):
-        super().__init__()
-        from hilmd.model.detector import QueryAwareDetector
-        from hilmd.model.llm import LanguageModel, build_causal_lm
-        from hilmd.model.projection import QFormerProjection, build_qformer
-        from hilmd.model.vision import TemporalStream, build_vit
-
-        if kind not in ("baseline", "hilmd"):
-            raise ValueError(kind)
-        self.kind, self.size, self.resolution = kind, size, resolution
-        video_size = resolution if kind == "baseline" else size.video_size
-        vit = build_vit("blip2", size.vit | {"image_size": video_size})
-        self.spatial = None
-        p_adapters = None
-        if kind == "hilmd":
-            from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
-            from hilmd.model.p_adapter import PAdapter, p_adapter_blocks
-
-            self.spatial = HRSEncoder(
-                build_backbone(size.hrs_encoder), num_scales=size.num_scales, dim=size.hrs_dim
-            )
-            blocks = p_adapter_blocks(size.vit["num_hidden_layers"], size.num_p_adapters)
-            p_adapters = {
-                b: PAdapter(size.vit["hidden_size"], size.hrs_dim, size.p_adapter_heads) for b in blocks
-            }
-        self.temporal = TemporalStream(
-            vit,
-            "blip2",
-            size.frames,
-            st_adapter=True,
-            st_adapter_dim=size.st_adapter_dim,
-            p_adapters=p_adapters,
-        )
-        qformer = build_qformer(size.vit["hidden_size"], size.qformer)
-        self.projection = QFormerProjection(
-            qformer, size.vit["hidden_size"], size.llm["hidden_size"], size.num_query_tokens, size.frames
-        )
-        self.llm = LanguageModel(
-            build_causal_lm(size.llm | {"model_type": "llama"}),
-            tokenizer=None,
-            training=training,
-            lora_r=size.lora_r,
-            lora_alpha=size.lora_alpha,
-            lora_target_modules=list(size.lora_target_modules),
-        )
-        self.llm.apply_training_mode()
-        # the detector reads I (its 3 scales) in HiLM-D, the visual tokens Z_v in the baseline (§4.2)
-        feature_dims = [size.hrs_dim] * size.num_scales if kind == "hilmd" else [size.llm["hidden_size"]]
-        self.detector = QueryAwareDetector(size.llm["hidden_size"], feature_dims)
-        for m in (self.temporal.vit, self.projection.qformer, self.llm.model):
-            m.config._attn_implementation = attn
-        self.set_trainable()
-
-    # which parameters train, as ``HiLMD._param_group`` declares it at paper size (checked by a
-    # test): ViT, pretrained Q-Former and LLM frozen (LoRA adapters train); the ST- and P-Adapters,
-    # the HRS encoder, the query tokens, frame embedding and linear projection, and the detector train.
-    def set_trainable(self) -> None:
-        lora = [p for n, p in self.llm.named_parameters() if "lora_" in n]
-        for p in self.parameters():
-            p.requires_grad_(False)
-        for p in lora:
-            p.requires_grad_(True)
-        trainable = [
-            self.temporal.st_adapters,
-            self.temporal.p_adapters,
-            self.spatial,
-            self.projection,
-            self.detector,
-        ]
-        for m in trainable:
-            if m is not None:
-                m.requires_grad_(True)
-        self.projection.qformer.requires_grad_(False)  # pretrained (MiniGPT-4) Q-Former: frozen
-
-    def inputs(self, device="meta", dtype=torch.float32) -> dict:
-        s = self.size
-        video_size = self.resolution if self.kind == "baseline" else s.video_size
-        x = {
-            "video": torch.rand(1, s.frames, 3, video_size, video_size, device=device, dtype=dtype),
-            "text": torch.randint(0, s.llm["vocab_size"], (1, s.text_tokens), device=device),
-        }
-        if self.kind == "hilmd":
-            x["hr"] = torch.rand(1, 1, 3, self.resolution, self.resolution, device=device, dtype=dtype)
-        return x
-
-    def forward(self, video, text, hr=None):
-        scales = self.spatial(hr) if self.spatial is not None else None
-        spatial = torch.cat(scales, dim=1) if scales is not None else None
-        v = self.temporal(video, spatial)
-        z_v = self.projection(v)
-        z_t = self.llm.embed(text)
-        embeds = torch.cat([z_v, z_t], dim=1)
-        # batch 1, nothing padded: a ready 4D causal mask, because building one from a 2D mask (or
-        # checking position ids for packed sequences) calls .item(), which meta tensors cannot
-        n = embeds.shape[1]
-        causal = torch.full(
-            (1, 1, n, n), torch.finfo(embeds.dtype).min, dtype=embeds.dtype, device=embeds.device
-        )
-        out = self.llm.model(
-            inputs_embeds=embeds, attention_mask=causal.triu(1), output_hidden_states=True, use_cache=False
-        )
-        logits = out.logits[:, z_v.shape[1] : -1]
-        loss = nn.functional.cross_entropy(logits.flatten(0, 1).float(), text[:, 1:].flatten())
-        h = out.hidden_states[-1][:, -1]
-        det = self.detector(h, scales if scales is not None else [z_v])
-        loss = loss + det["boxes"].float().abs().mean() + det["logits"].float().logsumexp(-1).mean()
-        return loss
+def row_overrides(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen") -> list[str]:
+    """The command-line overrides of ``sweeps/rows/resolution/<kind>-<R>.yaml`` at any R."""
+    if kind == "baseline":
+        out = ["--model.init_args.vision.st_adapter=true", "--model.init_args.spatial.enabled=false",
+               f"--data.init_args.video_size={resolution}", f"--model.init_args.vision.input_size={resolution}"]
+    elif kind == "hilmd":
+        out = ["--model.init_args.vision.st_adapter=true", "--model.init_args.spatial.enabled=true",
+               f"--data.init_args.video_size={VIDEO_SIZE}", f"--data.init_args.hr_size={resolution}"]
+        if hrs_encoder:
+            out += [f"--model.init_args.spatial.encoder={hrs_encoder}"]
+            if hrs_encoder != "hrs_resnet":  # the paper CNN's widths / depths are no ResNetConfig / ViTConfig
+                out += ["--model.init_args.spatial.config=null"]
+    else:
+        raise ValueError(f"kind must be baseline | hilmd, got {kind!r}")
+    return out + [f"--model.init_args.llm.training={training}"]
 
 
-def build(
-    kind: str, resolution: int, size: PaperSize | None = None, attn: str = "eager", training: str = "frozen"
-) -> ProfiledModel:
-    with torch.device("meta"):
-        return ProfiledModel(size or PaperSize(), kind, resolution, attn, training).eval()
+def paper_config(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
+                 root: Path | None = None) -> dict:
+    """The resolved config of the row (``hilmd.cli fit`` would run it with these files and overrides)."""
+    from hilmd.env import project_root
+    from hilmd.sweeps.check import resolve
+
+    args = ["fit"] + [w for f in PAPER_CONFIGS for w in ("--config", f)]
+    return resolve(args + row_overrides(kind, resolution, hrs_encoder, training), root or project_root())
+
+
+def build(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
+          text: str = "full", attn: str = "eager", batch_size: int = 1, device: str = "meta"):
+    """-> (HiLMD at paper size on ``device``, one training batch of the row's shapes)."""
+    from hilmd.meta import EXAMPLE_ANSWER, build_meta, example_batch
+
+    config = paper_config(kind, resolution, hrs_encoder, training)
+    init_args = dict(config["model"]["init_args"])
+    answer = EXAMPLE_ANSWER
+    if text == "visual":
+        init_args["prompt"] = {**(init_args.get("prompt") or {}), **VISUAL_ONLY["prompt"]}
+        answer = VISUAL_ONLY["answer"]
+    elif text != "full":
+        raise ValueError(f"text must be full | visual, got {text!r}")
+    model = build_meta(init_args, config["model"]["class_path"], attn=attn, device=device)
+    d = config["data"]["init_args"]
+    batch = example_batch(model, batch_size, hr_size=d["hr_size"], num_hr_frames=d.get("num_hr_frames") or 1,
+                          answer=answer, video_size=d["video_size"], num_frames=d["num_frames"], device=device)
+    return model, batch
+
+
+def llm_tokens(model, batch) -> int:
+    """Tokens the LLM reads (visual placeholders included)."""
+    return int(batch["input_ids"].shape[1])
 
 
 # -- measuring -----------------------------------------------------------------------------------
-def count_forward_flops(model: ProfiledModel, counting: Counting = "flops") -> tuple[int, dict[str, int]]:
-    x = model.inputs()
+#: the modules of the LAVIS / MiniGPT-4 code that its hook-based counter cannot see: EVA-CLIP's
+#: attention computes qkv as ``F.linear(x, self.qkv.weight, qkv_bias)`` (the bias is the
+#: concatenation of q_bias, zeros, v_bias), where transformers' Blip2 port calls the ``nn.Linear``
+PAPER_FUNCTIONAL = re.compile(r"^vision\.vit\.encoder\.layers\.\d+\.self_attn\.qkv$")
+
+COUNTINGS = {
+    "all": "every matmul and convolution, attention included (hilmd.flops)",
+    "modules": "nn.Linear / nn.Conv modules only (thop-style hooks: no attention matmuls, no functional projections)",
+    "paper": "'modules' on the 2023 code: also without EVA-CLIP's qkv projection (F.linear in LAVIS's eva_vit.py)",
+}
+
+
+def count_forward_flops(model, batch, counting: Counting = "flops") -> tuple[int, dict[str, int]]:
+    """FLOPs (or MACs) of one training forward pass, in total and per part; ``parts`` also holds the
+    totals of the three ``COUNTINGS`` (``count_all``, ``count_modules``, ``count_paper``)."""
     # grad mode on (nothing is run backward): under no_grad, views of trainable parameters confuse
     # the module tracker of FlopCounterMode ("Expected gradient function to be set")
+    model.train()
     with count_flops(counting) as fc:
-        model(**x)
+        model(batch)
+    root = type(model).__name__
+    of = fc.of
     mods = fc.by_module()
-    parts = {}
-    for name, _ in model.named_children():
-        # the outermost module paths under the child that ran (the LLM runs as ``llm.model``)
-        keys = [k for k in mods if k == f"ProfiledModel.{name}" or k.startswith(f"ProfiledModel.{name}.")]
-        outer = [k for k in keys if not any(k != o and k.startswith(o + ".") for o in keys)]
-        parts[name] = sum(mods[k] for k in outer)
+    st = sum(v for k, v in mods.items() if re.fullmatch(rf"{root}\.vision\.st_adapters\.\d+", k))
+    pa = sum(v for k, v in mods.items() if re.fullmatch(rf"{root}\.vision\.p_adapters\.\d+", k))
+    parts = {
+        "hrs_encoder": of(f"{root}.spatial_encoder"),
+        "vit": of(f"{root}.vision") - st - pa,
+        "st_adapters": st,
+        "p_adapters": pa,
+        "projection": of(f"{root}.projection"),
+        "llm": of(f"{root}.llm"),
+        "detector": of(f"{root}.detector"),
+    }
+    parts["count_all"] = fc.total
+    parts["count_modules"] = module_total(fc, model)
+    parts["count_paper"] = module_total(fc, model, keep=lambda name, m: not PAPER_FUNCTIONAL.match(name))
     return fc.total, parts
 
 
-def saved_activation_bytes(fn: Callable[[], torch.Tensor], exclude: list[torch.Tensor]) -> int:
+def saved_activation_bytes(fn: Callable[[], object], exclude: list[torch.Tensor]) -> int:
     """Bytes of the distinct storages autograd saves for backward while ``fn`` runs."""
     excluded = {id(p.untyped_storage()) for p in exclude}
     storages: dict[int, torch.UntypedStorage] = {}
@@ -262,12 +171,29 @@ def saved_activation_bytes(fn: Callable[[], torch.Tensor], exclude: list[torch.T
     return sum(s.nbytes() for s in storages.values())
 
 
-def memory_estimate(model: ProfiledModel) -> dict[str, float]:
-    trainable = sum(p.numel() for p in model.parameters() if p.requires_grad)
-    frozen = sum(p.numel() for p in model.parameters() if not p.requires_grad)
-    model = model.to(torch.bfloat16)
-    x = model.inputs(dtype=torch.bfloat16)
-    act = saved_activation_bytes(lambda: model(**x), list(model.parameters()))
+def parameter_split(model) -> tuple[int, int]:
+    """(trainable, frozen) parameters, each tensor once."""
+    seen, trainable, frozen = set(), 0, 0
+    for p in model.parameters():
+        if id(p) not in seen:
+            seen.add(id(p))
+            if p.requires_grad:
+                trainable += p.numel()
+            else:
+                frozen += p.numel()
+    return trainable, frozen
+
+
+def memory_estimate(model, batch) -> dict[str, float]:
+    """Training memory per device of ``model`` (on meta) on ``batch`` (meta tensors), ``MEMORY_METHOD``.
+    The model is cast to bf16 in place."""
+    trainable, frozen = parameter_split(model)
+    model = model.to(torch.bfloat16).train()
+    if getattr(model, "detector", None) is not None:
+        model.detector.float()   # HiLMD runs its detector in fp32 (it casts H and the keys to float)
+    x = {k: v.to(torch.bfloat16) if isinstance(v, torch.Tensor) and v.is_floating_point() else v
+         for k, v in batch.items()}
+    act = saved_activation_bytes(lambda: model(x), list(model.parameters()))
     weights = frozen * 2 + trainable * 4
     states = trainable * (4 + 8)
     return {
@@ -278,74 +204,74 @@ def memory_estimate(model: ProfiledModel) -> dict[str, float]:
     }
 
 
-def profile(
-    resolutions: list[int], counting: Counting = "flops", size: PaperSize | None = None
-) -> list[dict]:
+def profile(resolutions: list[int], counting: Counting = "flops", hrs_encoder: str | None = None,
+            text: str = "full") -> list[dict]:
     rows = []
     for kind in ("baseline", "hilmd"):
         for r in resolutions:
-            model = build(kind, r, size)
-            flops, parts = count_forward_flops(model, counting)
-            mem = memory_estimate(model)
-            rows.append(
-                {
-                    "model": kind,
-                    "resolution": int(r),
-                    "flops": float(flops),
-                    "train_memory_gb": round(mem["train_memory_gb"], 3),
-                    "parts": parts,
-                    **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"},
-                }
-            )
+            model, batch = build(kind, r, hrs_encoder, text=text)
+            flops, parts = count_forward_flops(model, batch, counting)
+            mem = memory_estimate(model, batch)
+            rows.append({
+                "model": kind,
+                "resolution": int(r),
+                "flops": float(flops),
+                "train_memory_gb": round(mem["train_memory_gb"], 3),
+                "llm_tokens": llm_tokens(model, batch),
+                "parts": parts,
+                **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"},
+            })
     return rows
 
 
+# -- the paper's counting ----------------------------------------------------------------------------
+def reading(counting: Counting = "macs") -> list[dict]:
+    """The baseline at 224² and 1000² and HiLM-D's growth under each counting x text setting, beside the
+    paper's 156.9 / 2040.2 (13x) and 1.05x."""
+    out = []
+    for text in ("full", "visual"):
+        counts = {}
+        for kind, r in (("baseline", 224), ("baseline", 1000), ("hilmd", 224), ("hilmd", 1000)):
+            model, batch = build(kind, r, text=text)
+            _, parts = count_forward_flops(model, batch, counting)
+            counts[kind, r] = parts
+            tokens = llm_tokens(model, batch)
+        for c in COUNTINGS:
+            k = f"count_{c}"
+            lo, hi = counts["baseline", 224][k] / 1e10, counts["baseline", 1000][k] / 1e10
+            out.append({"counting": c, "text": text, "llm_tokens": tokens, "baseline_224": round(lo, 1),
+                        "baseline_1000": round(hi, 1), "baseline_growth": round(hi / lo, 2),
+                        "hilmd_growth": round(counts["hilmd", 1000][k] / counts["hilmd", 224][k], 3)})
+    return out
+
+
+def reading_table(rows: list[dict]) -> str:
+    p = PAPER_FLOPS_1E10["baseline"]
+    lines = ["| counting | LLM tokens | baseline 224² | baseline 1000² | growth | HiLM-D growth |",
+             "|---|---|---|---|---|---|",
+             f"| paper | ? | {p[224]} | {p[1000]} | {PAPER_GROWTH['baseline']}× | {PAPER_GROWTH['hilmd']}× |"]
+    for r in rows:
+        lines.append(f"| {r['counting']} | {r['llm_tokens']} | {r['baseline_224']} | {r['baseline_1000']} | "
+                     f"{r['baseline_growth']}× | {r['hilmd_growth']}× |")
+    return "\n".join(lines) + "\n\n" + "\n".join(f"{k}: {v}" for k, v in COUNTINGS.items())
+
+
 # -- parameter counts ----------------------------------------------------------------------------
-def build_hilmd(size: PaperSize | None = None, encoder: str | None = None, training: str = "frozen"):
-    """The project's ``hilmd.model.HiLMD`` itself at paper size on meta (its own trainable declaration).
-
-    The Q-Former is marked frozen (``projection.frozen: true``), as it is when loaded from MiniGPT-4.
-    """
-    from hilmd.model import HiLMD
-    from hilmd.model.settings import LLMSettings, ProjectionSettings, SpatialSettings, VisionSettings
-
-    size = size or PaperSize()
-    with torch.device("meta"):
-        return HiLMD(
-            vision=VisionSettings(
-                kind="blip2", config=size.vit, num_frames=size.frames, st_adapter_dim=size.st_adapter_dim
-            ),
-            spatial=SpatialSettings(
-                encoder=encoder or size.hrs_encoder,
-                dim=size.hrs_dim,
-                num_scales=size.num_scales,
-                num_p_adapters=size.num_p_adapters,
-                num_heads=size.p_adapter_heads,
-            ),
-            projection=ProjectionSettings(
-                type="qformer", config=size.qformer, frozen=True, num_query_tokens=size.num_query_tokens
-            ),
-            llm=LLMSettings(
-                config=size.llm | {"model_type": "llama"},
-                training=training,
-                lora_r=size.lora_r,
-                lora_alpha=size.lora_alpha,
-                lora_target_modules=list(size.lora_target_modules),
-            ),
-        )
-
-
-def parameter_counts(size: PaperSize | None = None) -> dict[str, dict[str, int]]:
+def parameter_counts() -> dict[str, dict[str, int]]:
     """Trainable parameters per part of ``HiLMD`` at paper size, for both HRS encoders and LLM modes."""
-    size = size or PaperSize()
     out: dict[str, dict[str, int]] = {}
+    frozen_model = None
     for encoder in ("hrs_resnet", "resnet50"):
         for training in ("frozen", "lora"):
-            counts = build_hilmd(size, encoder, training).parameter_counts()
+            model, _ = build("hilmd", 1000, encoder, training)
+            counts = model.parameter_counts()
             out[f"{encoder}, LLM {training}"] = {k: v["trainable"] for k, v in counts.items()}
-    frozen = build_hilmd(size, "resnet50").parameter_counts()
-    out["frozen parts (total)"] = {k: v["total"] - v["trainable"] for k, v in frozen.items()}
-    h, layers = size.llm["hidden_size"], size.llm["num_hidden_layers"]
+            if encoder == "resnet50" and training == "frozen":
+                frozen_model = counts
+    out["frozen parts (total)"] = {k: v["total"] - v["trainable"] for k, v in frozen_model.items()}
+    from hilmd.meta import VICUNA_7B
+
+    h, layers = VICUNA_7B["hidden_size"], VICUNA_7B["num_hidden_layers"]
     out["LoRA alternatives"] = {
         "r=16 q,v": layers * 16 * 2 * (h + h),
         "r=8 q,k,v,o": layers * 8 * 4 * (h + h),
@@ -479,24 +405,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--params", action="store_true", help="print trainable parameter counts per part at paper size"
     )
-    p.add_argument(
-        "--text-tokens",
-        type=int,
-        default=PaperSize.text_tokens,
-        help="prompt + answer tokens beside the 32 visual tokens",
-    )
+    p.add_argument("--reading", action="store_true",
+                   help="the baseline's counts under each counting (all / modules / paper) x text setting")
+    p.add_argument("--text", choices=["full", "visual"], default="full",
+                   help="full: the prompt and a ROLISP answer beside the 32 visual tokens; visual: the visual "
+                   "tokens, a bos and a one-word answer")
     p.add_argument(
         "--hrs-encoder",
-        default=PaperSize.hrs_encoder,
-        choices=["resnet50", "resnet101", "hrs_resnet"],
-        help="HRS encoder of the hilmd rows (Table HRES: ResNet-50)",
+        default=None,
+        choices=["hrs_resnet", "resnet50", "resnet101", "vit_b", "vit_l"],
+        help="HRS encoder of the hilmd rows (default: configs/hilmd.yaml's, the paper's CNN)",
     )
     args = p.parse_args(argv)
-    size = PaperSize(text_tokens=args.text_tokens, hrs_encoder=args.hrs_encoder)
     if args.params:
-        print(params_table(parameter_counts(size)))
+        print(params_table(parameter_counts()))
         return 0
-    rows = profile(args.resolutions, args.counting, size)
+    if args.reading:
+        rows = reading(args.counting)
+        print(reading_table(rows))
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "reading.json").write_text(json.dumps(rows, indent=1))
+        return 0
+    rows = profile(args.resolutions, args.counting, args.hrs_encoder, args.text)
     if args.json:
         keys = ("model", "resolution", "flops", "train_memory_gb")
         print(json.dumps({"rows": [{k: r[k] for k in keys} for r in rows], "counting": args.counting}))

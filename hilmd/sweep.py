@@ -4,6 +4,7 @@
         [--out results/] [--only ROW ...] [--dry-run] [--timeout S] [--jobs N] [--cli "python other_cli.py"]
     python -m hilmd.sweep table sweeps/ablation-adapters.yaml [--scale S] [--out results/]
         [--from-wandb ENTITY/PROJECT/SWEEP_ID]
+    python -m hilmd.sweep check sweeps/ablation-adapters.yaml [--scale S] [--only ROW ...]
     python -m hilmd.sweep list
 
 ``run`` expands the W&B grid locally (no W&B server), runs each cell not yet finished as
@@ -41,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
         "--cli", default=None, help="command prefix instead of `python -m hilmd.cli` (also $HILMD_SWEEP_CLI)"
     )
     r.add_argument("--no-artifacts", action="store_true", help="do not call the stage-0 hook")
+    r.add_argument("--no-check", action="store_true", help="skip the preflight check (`check`) of the cells")
     r.add_argument(
         "--jobs", type=int, default=1,
         help="cells run at a time: on CPU each gets cores/jobs torch threads, on a GPU node one GPU "
@@ -50,6 +52,11 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("table", help="render the table without running")
     common(t)
     t.add_argument("--from-wandb", metavar="ENTITY/PROJECT/SWEEP_ID", default=None)
+
+    c = sub.add_parser("check", help="resolve every cell's config and build its model on meta (seconds)")
+    c.add_argument("sweep", type=Path, nargs="+", help="sweeps/<name>.yaml (several: each in turn)")
+    c.add_argument("--scale", default="tiny", choices=["smoke", "tiny", "paper"])
+    c.add_argument("--only", nargs="+", metavar="ROW", help="only these rows (label or its slug)")
 
     sub.add_parser("list", help="list the sweep files")
     return p
@@ -66,6 +73,10 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
         for f in sweep_files(Path("sweeps")):
             print(f)
         return 0
+    if args.command == "check":
+        from hilmd.sweeps.check import check_files
+
+        return check_files(args.sweep, args.scale, args.only)
     sweep = load_sweep(args.sweep)
     if args.command == "run":
         run = run_sweep(
@@ -79,6 +90,7 @@ def main(argv: list[str] | None = None, wandb_api=None) -> int:
             artifacts=not args.no_artifacts,
             timeout=args.timeout,
             jobs=args.jobs,
+            check=not args.no_check,
         )
         if args.dry_run:
             return 0

@@ -382,6 +382,7 @@ def run_sweep(
     timeout: float | None = None,
     log=print,
     jobs: int = 1,
+    check: bool = True,
 ) -> SweepRun:
     cells = sweep.cells(scale, seeds, only)
     sweep_out = Path(out).resolve() / sweep.name
@@ -398,6 +399,10 @@ def run_sweep(
     if not cells:
         log(f"[sweep] {sweep.name}: no cell to run (check --only)")
         return run
+    if check and cli == default_cli() and CLI_ENV not in os.environ:   # the real CLI: preflight first
+        from hilmd.sweeps.check import preflight
+
+        preflight(sweep, scale, only, log)
     if artifacts:
         ensure_artifacts_hook(scale, log)
     env = child_env()

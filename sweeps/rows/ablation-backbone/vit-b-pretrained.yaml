@@ -2,3 +2,6 @@
 # smoke / tiny: the paper file's scale_values, the stage-0 substitute or null).
 model.init_args.spatial.encoder: vit_b
 model.init_args.spatial.pretrained: ${HILMD_VIT_B_PATH}
+# spatial.config {}: the release's shape (the builder's defaults) at every scale, not configs/hilmd.yaml's
+# widths / depths of the paper's CNN, which a ViTConfig ignores.
+model.init_args.spatial.config: {}
