@@ -40,7 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
-from hilmd.env import project_root, setup_environment  # noqa: E402
+from hilmd.env import setup_environment  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
 
 LLMS = {"opt-1.3b": "${HILMD_OPT_PATH}", "vicuna-7b": "${HILMD_LLM_PATH}"}
 
@@ -124,7 +126,7 @@ def build(scale: str, kind: str, resolution: int, llm: str, device: str, dtype: 
     from hilmd.meta import build_meta, example_batch
     from hilmd.sweeps.check import resolve
 
-    config = resolve(config_args(scale, kind, resolution, llm), project_root())
+    config = resolve(config_args(scale, kind, resolution, llm), REPO)
     init_args = dict(config["model"]["init_args"])
     init_args["llm"] = {**init_args["llm"], "dtype": None}   # the casts below set the dtypes
     previous = torch.get_default_dtype()

@@ -22,6 +22,7 @@ naming the key; add its architecture to ``ARCHITECTURES``.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import os
@@ -312,3 +313,30 @@ def example_batch(model, batch_size: int = 1, hr_size: int | None = 1000, num_hr
             v = v.to(device=device, dtype=dtype if v.is_floating_point() else v.dtype)
         out[k] = v
     return out
+
+
+@contextlib.contextmanager
+def meta_forward():
+    """A forward pass on meta tensors through transformers' mask preparation: its shortcuts that
+    look at the padding mask's values (``padding_mask.all()``, to skip building a mask) are told
+    "no" for a meta mask, so the mask is built -- the shapes and FLOPs of the general case."""
+    from transformers import masking_utils as mu
+
+    saved = {}
+    for name in ("_ignore_causal_mask_sdpa", "_ignore_bidirectional_mask_sdpa"):
+        fn = getattr(mu, name, None)
+        if fn is None:
+            continue
+
+        def guarded(padding_mask, *args, _fn=fn, **kwargs):
+            if isinstance(padding_mask, torch.Tensor) and padding_mask.is_meta:
+                return False
+            return _fn(padding_mask, *args, **kwargs)
+
+        saved[name] = fn
+        setattr(mu, name, guarded)
+    try:
+        yield
+    finally:
+        for name, fn in saved.items():
+            setattr(mu, name, fn)

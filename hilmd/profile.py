@@ -56,6 +56,7 @@ MEMORY_METHOD = (
 
 
 # -- the real model at paper size ------------------------------------------------------------------------
+REPO = Path(__file__).resolve().parents[1]   # the configs are the checkout's (not $HILMD_HOME's)
 PAPER_CONFIGS = ("configs/hilmd.yaml", "configs/data/drama.yaml", "configs/scale/paper.yaml")
 VIDEO_SIZE = 224
 #: ``--text visual``: the LLM reads the visual tokens, a bos and a one-word answer only
@@ -82,11 +83,10 @@ def row_overrides(kind: str, resolution: int, hrs_encoder: str | None = None, tr
 def paper_config(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
                  root: Path | None = None) -> dict:
     """The resolved config of the row (``hilmd.cli fit`` would run it with these files and overrides)."""
-    from hilmd.env import project_root
     from hilmd.sweeps.check import resolve
 
     args = ["fit"] + [w for f in PAPER_CONFIGS for w in ("--config", f)]
-    return resolve(args + row_overrides(kind, resolution, hrs_encoder, training), root or project_root())
+    return resolve(args + row_overrides(kind, resolution, hrs_encoder, training), root or REPO)
 
 
 def build(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
@@ -132,8 +132,10 @@ def count_forward_flops(model, batch, counting: Counting = "flops") -> tuple[int
     totals of the three ``COUNTINGS`` (``count_all``, ``count_modules``, ``count_paper``)."""
     # grad mode on (nothing is run backward): under no_grad, views of trainable parameters confuse
     # the module tracker of FlopCounterMode ("Expected gradient function to be set")
+    from hilmd.meta import meta_forward
+
     model.train()
-    with count_flops(counting) as fc:
+    with count_flops(counting) as fc, meta_forward():
         model(batch)
     root = type(model).__name__
     of = fc.of
@@ -193,7 +195,10 @@ def memory_estimate(model, batch) -> dict[str, float]:
         model.detector.float()   # HiLMD runs its detector in fp32 (it casts H and the keys to float)
     x = {k: v.to(torch.bfloat16) if isinstance(v, torch.Tensor) and v.is_floating_point() else v
          for k, v in batch.items()}
-    act = saved_activation_bytes(lambda: model(x), list(model.parameters()))
+    from hilmd.meta import meta_forward
+
+    with meta_forward():
+        act = saved_activation_bytes(lambda: model(x), list(model.parameters()))
     weights = frozen * 2 + trainable * 4
     states = trainable * (4 + 8)
     return {

@@ -36,14 +36,14 @@ rows:
 scale_values:
   smoke:
     data.init_args.hr_size: {400: 32}
+    # the ResNet rows' depths as these scales ran them before the rows set them: the overlay's
+    # [1, 1, 1, 1] (its widths were never read by a ResNetConfig)
+    model.init_args.spatial.config: {'{"depths": [3, 4, 6, 3]}': {depths: [1, 1, 1, 1]}, '{"depths": [3, 4, 23, 3]}': {depths: [1, 1, 1, 1]}}
     model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": null, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": null, "${HILMD_VIT_L_PATH}": null}
-    model.init_args.spatial.config: {null: {depths: [1, 1, 1, 1]}}
   tiny:
     data.init_args.hr_size: {400: 96}
     model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": artifacts/tiny-v3/resnet50, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": artifacts/tiny-v3/vit_b, "${HILMD_VIT_L_PATH}": null}
-    # the ResNet rows' config (null at paper scale: the release's shape) as these scales ran them
-    # before the rows set it: the overlay's depths [1, 1, 1, 1] (its widths were never read)
-    model.init_args.spatial.config: {null: {depths: [1, 1, 1, 1]}}
+    model.init_args.spatial.config: {'{"depths": [3, 4, 6, 3]}': {depths: [1, 1, 1, 1]}, '{"depths": [3, 4, 23, 3]}': {depths: [1, 1, 1, 1]}}
 notes:
   - "Pretrain is printed as a cross / check mark; transcribed as no / yes."
   - "The text chooses 'ResNet50 as the backbone for efficiency', while Section 4.1 describes the default HRS encoder as a modified ResNet (7x7 stem, 64-128-256-512); this sweep covers the printed rows only."

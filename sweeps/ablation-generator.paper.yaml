@@ -31,13 +31,15 @@ scale_values:
     model.init_args.llm.pretrained: {"${HILMD_OPT_PATH}": null}
     model.init_args.llm.tokenizer: {"${HILMD_OPT_PATH}": null, "${HILMD_LLM_PATH}": null}
     model.init_args.llm.config:
-      "*": {model_type: llama, hidden_size: 32, intermediate_size: 64, num_hidden_layers: 2, num_attention_heads: 2,
+      '{"model_type": "llama", "hidden_size": 768, "intermediate_size": 2048, "num_hidden_layers": 12, "num_attention_heads": 12, "num_key_value_heads": 12, "max_position_embeddings": 1024}':
+           {model_type: llama, hidden_size: 32, intermediate_size: 64, num_hidden_layers: 2, num_attention_heads: 2,
             num_key_value_heads: 2, max_position_embeddings: 256}
   tiny:
     model.init_args.llm.pretrained: {"${HILMD_OPT_PATH}": artifacts/tiny-v3/llm}
     model.init_args.llm.tokenizer: {"${HILMD_OPT_PATH}": null, "${HILMD_LLM_PATH}": artifacts/tiny-v3/tokenizer}
     model.init_args.llm.config:
-      "*": {model_type: llama, hidden_size: 256, intermediate_size: 688, num_hidden_layers: 4, num_attention_heads: 4,
+      '{"model_type": "llama", "hidden_size": 768, "intermediate_size": 2048, "num_hidden_layers": 12, "num_attention_heads": 12, "num_key_value_heads": 12, "max_position_embeddings": 1024}':
+           {model_type: llama, hidden_size: 256, intermediate_size: 688, num_hidden_layers: 4, num_attention_heads: 4,
             num_key_value_heads: 4, max_position_embeddings: 512}
 notes:
   - "The text: Vicuna-7B beats ADAPT / DRAMA by 3.7 / 5.0 B4 and OPT-1.3B by 1.5 B4 / 2.2 mIoU, consistent with the table."

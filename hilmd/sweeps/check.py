@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from hilmd.sweeps.spec import Cell, Sweep
 
 GROUPS = ("vision", "spatial", "projection", "llm", "detector", "loss", "optim", "generation", "prompt",
@@ -118,7 +120,9 @@ def resolve(args: list[str], root: str | Path) -> dict[str, Any]:
         try:
             config = cli.parser.parse_args(list(args))
         except SystemExit as exc:   # jsonargparse reports a bad config on stderr and exits
-            message = " ".join(line.strip() for line in err.getvalue().strip().splitlines()[-6:])
+            text = err.getvalue()
+            text = text[text.find("error:"):] if "error:" in text else text
+            message = " ".join(line.strip() for line in text.strip().splitlines()[:8])
             raise ConfigError(message or f"the CLI parser exited with {exc.code}", _key_in(message)) from None
     sub = config.get("subcommand")
     return (config[sub] if sub else config).as_dict()
@@ -238,6 +242,11 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
         from hilmd.profile import memory_estimate
 
         trainable, frozen = _count(model)
+        half = sorted({n for n, p in model.named_parameters() if p.requires_grad
+                       and p.dtype in (torch.float16, torch.bfloat16)})
+        if half:
+            raise ConfigError(f"{len(half)} trainable parameters in half precision (e.g. {half[0]}): AdamW would "
+                              "update them in float16 / bfloat16", _owner_key(half[0]))
         try:
             mem = memory_estimate(model, _batch(model, shapes, batch))
         except Exception as err:
@@ -250,6 +259,13 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
     if cache is not None:
         cache[blob] = result
     return result
+
+
+def _owner_key(param: str) -> str:
+    """The settings group that owns a parameter name (``llm.model...`` -> model.init_args.llm.dtype)."""
+    if param.startswith("llm."):
+        return "model.init_args.llm.dtype"
+    return "model.init_args." + param.split(".")[0]
 
 
 def _count(model) -> tuple[int, int]:

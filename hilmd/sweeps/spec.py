@@ -26,8 +26,9 @@ The paper file (``sweeps/<name>.paper.yaml``) holds the table as printed::
         cell: {model.init_args.spatial.num_p_adapters: 1}    # grid values that make this row
         paper: {bleu4: 55.4, miou: 52.6, avg: 54.0}
       - {label: LLaVA-1.5, run: false, paper: {...}}          # a system the project does not build
-    scale_values:                  # optional: paper value -> value at a smaller scale ("*": any value)
-      tiny: {data.init_args.hr_size: {1000: 256, 400: 128}}
+    scale_values:                  # optional: paper value -> value at a smaller scale
+      tiny: {data.init_args.hr_size: {1000: 256, 400: 128}}   # a mapping value as a key: '{"depths": [3, 4]}'
+
     notes: [...]
 """
 
@@ -328,7 +329,9 @@ class Sweep:
         for key, mapping in table.items():
             if key in out:
                 for paper_value, scaled in mapping.items():
-                    if paper_value == "*" or _same(out[key], paper_value):   # "*": whatever the paper's value
+                    if isinstance(paper_value, str) and paper_value[:1] in ("{", "["):
+                        paper_value = yaml.safe_load(paper_value)   # a mapping / list value, written as a key
+                    if _same(out[key], paper_value):
                         out[key] = scaled
                         break
         return out

@@ -3,5 +3,5 @@
 model.init_args.spatial.encoder: vit_b
 model.init_args.spatial.pretrained: ${HILMD_VIT_B_PATH}
 # spatial.config {}: the release's shape (the builder's defaults) at every scale, not configs/hilmd.yaml's
-# widths / depths of the paper's CNN, which a ViTConfig ignores.
+# widths / depths of the paper's CNN (a ViTConfig never reads them).
 model.init_args.spatial.config: {}

@@ -1,5 +1,5 @@
 # HRES = vit_b, random initialisation.
 model.init_args.spatial.encoder: vit_b
 # spatial.config {}: the release's shape (the builder's defaults) at every scale, not configs/hilmd.yaml's
-# widths / depths of the paper's CNN, which a ViTConfig ignores.
+# widths / depths of the paper's CNN (a ViTConfig never reads them).
 model.init_args.spatial.config: {}
