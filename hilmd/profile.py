@@ -74,7 +74,7 @@ def row_overrides(kind: str, resolution: int, hrs_encoder: str | None = None, tr
         if hrs_encoder:
             out += [f"--model.init_args.spatial.encoder={hrs_encoder}"]
             if hrs_encoder != "hrs_resnet":  # the paper CNN's widths / depths are no ResNetConfig / ViTConfig
-                out += ["--model.init_args.spatial.config=null"]
+                out += ["--model.init_args.spatial.config={}"]   # (=null does not parse for dict | None)
     else:
         raise ValueError(f"kind must be baseline | hilmd, got {kind!r}")
     return out + [f"--model.init_args.llm.training={training}"]

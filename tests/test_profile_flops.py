@@ -121,3 +121,29 @@ def test_counting_switch_rejects_unknown():
     with pytest.raises(ValueError, match="flops"):
         with count_flops("gflops"):
             pass
+
+
+def test_module_total_sees_only_linear_and_conv_modules():
+    """A hook-based counter's view: nn.Linear / nn.Conv forward calls only, not F.linear on a module's
+    weight, not attention matmuls (what thop / ptflops report)."""
+    from hilmd.flops import module_total
+
+    class Toy(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.a = nn.Linear(8, 16, bias=False)
+            self.b = nn.Linear(16, 16, bias=False)   # called functionally below
+            self.c = nn.Conv1d(16, 4, 1, bias=False)
+
+        def forward(self, x):                        # x: 1 x 10 x 8
+            h = self.a(x)                            # 10 * 8 * 16 MACs
+            h = F.linear(h, self.b.weight)           # 10 * 16 * 16, invisible to hooks
+            att = (h @ h.transpose(1, 2)).softmax(-1) @ h   # 2 * 10 * 10 * 16, invisible
+            return self.c(att.transpose(1, 2))       # 10 * 16 * 4
+
+    toy = Toy()
+    with count_flops("macs") as fc:
+        toy(torch.randn(1, 10, 8))
+    assert fc.total == 10 * 8 * 16 + 10 * 16 * 16 + 2 * 10 * 10 * 16 + 10 * 16 * 4
+    assert module_total(fc, toy) == 10 * 8 * 16 + 10 * 16 * 4
+    assert module_total(fc, toy, keep=lambda name, m: name != "a") == 10 * 16 * 4
