@@ -174,8 +174,11 @@ def run(scale: str = "paper", kind: str = "hilmd", resolution: int = 1000, llm: 
     row["parameters"] = {"trainable": trainable, "total": sum(p.numel() for p in model.parameters())}
     row["shapes"] = {k: list(v.shape) for k, v in batch.items() if isinstance(v, torch.Tensor)}
     autocast = torch.autocast(device_type=device, dtype=torch.bfloat16) if dtype == "bf16" else contextlib.nullcontext()
+    watched = [p for g in opt.param_groups for p in g["params"][:1]]   # one tensor per group: did the step move it?
+    row["groups"] = len(watched)
     row["steps"] = []
     for _ in range(steps):
+        before = [p.detach().clone() for p in watched]
         step = {}
         with Peak(device) as ph, autocast:
             losses, _ = model(batch)
@@ -188,6 +191,7 @@ def run(scale: str = "paper", kind: str = "hilmd", resolution: int = 1000, llm: 
             opt.zero_grad(set_to_none=True)
         step["optimizer"] = ph.record()
         step["loss"] = float(losses["loss"].detach().float())
+        step["moved"] = sum(not torch.equal(b, p.detach()) for b, p in zip(before, watched))
         del losses
         row["steps"].append(step)
     return row

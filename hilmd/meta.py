@@ -36,28 +36,77 @@ import torch
 
 # -- the releases' shapes ---------------------------------------------------------------------------
 # EVA-CLIP ViT-g/14 as BLIP-2 / MiniGPT-4 use it: LAVIS keeps 39 of its 40 blocks (the last is dropped).
-EVA_VIT_G = dict(hidden_size=1408, num_hidden_layers=39, num_attention_heads=16, intermediate_size=6144,
-                 patch_size=14, image_size=224, layer_norm_eps=1e-6, hidden_act="gelu", qkv_bias=True)
+EVA_VIT_G = dict(
+    hidden_size=1408,
+    num_hidden_layers=39,
+    num_attention_heads=16,
+    intermediate_size=6144,
+    patch_size=14,
+    image_size=224,
+    layer_norm_eps=1e-6,
+    hidden_act="gelu",
+    qkv_bias=True,
+)
 # BLIP-2's Q-Former (BERT-base with cross-attention every other layer over the ViT-g tokens).
-BLIP2_QFORMER = dict(hidden_size=768, num_hidden_layers=12, num_attention_heads=12, intermediate_size=3072,
-                     cross_attention_frequency=2, encoder_hidden_size=1408)
+BLIP2_QFORMER = dict(
+    hidden_size=768,
+    num_hidden_layers=12,
+    num_attention_heads=12,
+    intermediate_size=3072,
+    cross_attention_frequency=2,
+    encoder_hidden_size=1408,
+)
 # Video-LLaMA's video Q-Former: 2 layers, cross-attention in each, over the image Q-Former's 768-d outputs.
-VIDEO_QFORMER = dict(hidden_size=768, num_hidden_layers=2, num_attention_heads=12, intermediate_size=3072,
-                     cross_attention_frequency=1, encoder_hidden_size=768)
-VICUNA_7B = dict(model_type="llama", hidden_size=4096, num_hidden_layers=32, num_attention_heads=32,
-                 num_key_value_heads=32, intermediate_size=11008, vocab_size=32000, max_position_embeddings=2048,
-                 rms_norm_eps=1e-6)
-OPT_1_3B = dict(model_type="opt", hidden_size=2048, num_hidden_layers=24, num_attention_heads=32, ffn_dim=8192,
-                vocab_size=50272, max_position_embeddings=2048, word_embed_proj_dim=2048,
-                do_layer_norm_before=True)
+VIDEO_QFORMER = dict(
+    hidden_size=768,
+    num_hidden_layers=2,
+    num_attention_heads=12,
+    intermediate_size=3072,
+    cross_attention_frequency=1,
+    encoder_hidden_size=768,
+)
+VICUNA_7B = dict(
+    model_type="llama",
+    hidden_size=4096,
+    num_hidden_layers=32,
+    num_attention_heads=32,
+    num_key_value_heads=32,
+    intermediate_size=11008,
+    vocab_size=32000,
+    max_position_embeddings=2048,
+    rms_norm_eps=1e-6,
+)
+OPT_1_3B = dict(
+    model_type="opt",
+    hidden_size=2048,
+    num_hidden_layers=24,
+    num_attention_heads=32,
+    ffn_dim=8192,
+    vocab_size=50272,
+    max_position_embeddings=2048,
+    word_embed_proj_dim=2048,
+    do_layer_norm_before=True,
+)
 # The HRS backbones of Table HRES, as ``hilmd.model.hrs_encoder.build_backbone`` builds them.
 RESNET = dict(embedding_size=64, hidden_sizes=[256, 512, 1024, 2048], layer_type="bottleneck")
 RESNET50 = RESNET | {"depths": [3, 4, 6, 3]}
 RESNET101 = RESNET | {"depths": [3, 4, 23, 3]}
-VIT_B = dict(hidden_size=768, num_hidden_layers=12, num_attention_heads=12, intermediate_size=3072,
-             patch_size=16, image_size=224)
-VIT_L = dict(hidden_size=1024, num_hidden_layers=24, num_attention_heads=16, intermediate_size=4096,
-             patch_size=16, image_size=224)
+VIT_B = dict(
+    hidden_size=768,
+    num_hidden_layers=12,
+    num_attention_heads=12,
+    intermediate_size=3072,
+    patch_size=16,
+    image_size=224,
+)
+VIT_L = dict(
+    hidden_size=1024,
+    num_hidden_layers=24,
+    num_attention_heads=16,
+    intermediate_size=4096,
+    patch_size=16,
+    image_size=224,
+)
 
 
 @dataclass(frozen=True)
@@ -77,8 +126,9 @@ class Architecture:
 ARCHITECTURES: dict[str, Architecture] = {
     "HILMD_VISION_PATH": Architecture("EVA-CLIP ViT-g/14", "vision", EVA_VIT_G, {"kind": "blip2"}),
     "HILMD_QFORMER_PATH": Architecture("BLIP-2 Q-Former", "projection", BLIP2_QFORMER),
-    "HILMD_VIDEO_QFORMER_PATH": Architecture("Video-LLaMA video Q-Former", "projection", VIDEO_QFORMER,
-                                             config_key="video_config"),
+    "HILMD_VIDEO_QFORMER_PATH": Architecture(
+        "Video-LLaMA video Q-Former", "projection", VIDEO_QFORMER, config_key="video_config"
+    ),
     "HILMD_LLM_PATH": Architecture("Vicuna-7B", "llm", VICUNA_7B, vocab=32000),
     "HILMD_OPT_PATH": Architecture("OPT-1.3B", "llm", OPT_1_3B, vocab=50265),
     "HILMD_RESNET50_PATH": Architecture("ResNet-50", "spatial", RESNET50, encoder="resnet50"),
@@ -116,8 +166,10 @@ def _stage0_architecture(path: str, group: str, field_name: str) -> Architecture
     from hilmd.artifacts import RECIPE_VERSION, Stage0Recipe
 
     if not folder.is_dir() and version != RECIPE_VERSION:
-        raise UnknownWeights(f"{path}: stage 0 builds artifacts/{RECIPE_VERSION} (hilmd.artifacts.RECIPE_VERSION), "
-                             f"so {version}/ will never exist")
+        raise UnknownWeights(
+            f"{path}: stage 0 builds artifacts/{RECIPE_VERSION} (hilmd.artifacts.RECIPE_VERSION), "
+            f"so {version}/ will never exist"
+        )
     saved = json.loads((folder / "config.json").read_text()) if (folder / "config.json").is_file() else None
     recipe = Stage0Recipe()
     name = f"stage-0 {part} ({'config.json' if saved else 'recipe: not built yet'})"
@@ -125,17 +177,22 @@ def _stage0_architecture(path: str, group: str, field_name: str) -> Architecture
         cfg = _strip(saved) if saved else dict(recipe.clip_vision)
         return Architecture(name, "vision", cfg, {"kind": "clip"})
     if part in ("llm", "tokenizer"):
-        cfg = _strip(saved) if saved else dict(recipe.llm) | {"model_type": "llama", "vocab_size": recipe.vocab_size}
+        cfg = (
+            _strip(saved)
+            if saved
+            else dict(recipe.llm) | {"model_type": "llama", "vocab_size": recipe.vocab_size}
+        )
         if field_name == "tokenizer" and folder.is_dir():
             return None  # a real tokenizer on disk: read it
         return Architecture(name, "llm", cfg, vocab=cfg.get("vocab_size", recipe.vocab_size))
-    if part == "projection":   # a linear layer whose shape the model fixes: no config
+    if part == "projection":  # a linear layer whose shape the model fixes: no config
         return Architecture(name, "projection", {}, config_key="")
     if part in ("resnet50", "vit_b"):
         cfg = _strip(saved) if saved else dict(getattr(recipe, part))
         return Architecture(name, "spatial", cfg, encoder=part)
-    raise UnknownWeights(f"{path}: no stage-0 part {part!r} known (clip_vision, llm, tokenizer, projection, "
-                         "resnet50, vit_b)")
+    raise UnknownWeights(
+        f"{path}: no stage-0 part {part!r} known (clip_vision, llm, tokenizer, projection, resnet50, vit_b)"
+    )
 
 
 def _strip(saved: dict) -> dict:
@@ -150,9 +207,13 @@ def architecture_of(path: str, group: str, field_name: str = "pretrained") -> Ar
     if m:
         arch = ARCHITECTURES.get(m.group(1))
         if arch is None:
-            raise UnknownWeights(f"no known architecture for ${{{m.group(1)}}}; add it to hilmd.meta.ARCHITECTURES")
+            raise UnknownWeights(
+                f"no known architecture for ${{{m.group(1)}}}; add it to hilmd.meta.ARCHITECTURES"
+            )
         if arch.group != group:
-            raise UnknownWeights(f"${{{m.group(1)}}} holds the {arch.name} ({arch.group}), not a {group} part")
+            raise UnknownWeights(
+                f"${{{m.group(1)}}} holds the {arch.name} ({arch.group}), not a {group} part"
+            )
         return arch
     return _stage0_architecture(path, group, field_name)
 
@@ -198,8 +259,9 @@ class Rewrite:
     architecture: str
 
 
-def without_weights(init_args: dict[str, Any], tokenizer_root: str | Path | None = None
-                    ) -> tuple[dict[str, Any], list[Rewrite]]:
+def without_weights(
+    init_args: dict[str, Any], tokenizer_root: str | Path | None = None
+) -> tuple[dict[str, Any], list[Rewrite]]:
     """``model.init_args`` with every weights path replaced by its architecture's random config."""
     args = copy.deepcopy(init_args)
     done: list[Rewrite] = []
@@ -232,7 +294,7 @@ def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root)
         if name == "pretrained":
             g["config"] = dict(arch.config)
             g["pretrained"] = None
-            if not g.get("tokenizer") and arch.vocab:   # the tokenizer came with the weights
+            if not g.get("tokenizer") and arch.vocab:  # the tokenizer came with the weights
                 g["tokenizer"] = stand_in_tokenizer(arch.vocab, tokenizer_root)
         else:  # the tokenizer path of a known LLM
             g["tokenizer"] = stand_in_tokenizer(arch.vocab or arch.config["vocab_size"], tokenizer_root)
@@ -241,9 +303,16 @@ def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root)
         if g.get("encoder", "hrs_resnet") not in ("resnet50", "resnet101", "vit_b", "vit_l"):
             return False  # hrs_resnet / none take no weights: the model says so
         if arch.encoder != g.get("encoder"):
-            raise UnknownWeights(f"model.init_args.spatial.pretrained: {arch.name} weights for spatial.encoder "
-                                 f"{g.get('encoder')!r}")
-    if group == "projection" and name == "pretrained" and g.get("type") != "linear" and g.get("frozen") is None:
+            raise UnknownWeights(
+                f"model.init_args.spatial.pretrained: {arch.name} weights for spatial.encoder "
+                f"{g.get('encoder')!r}"
+            )
+    if (
+        group == "projection"
+        and name == "pretrained"
+        and g.get("type") != "linear"
+        and g.get("frozen") is None
+    ):
         g["frozen"] = True  # frozen iff pretrained, and it was
     if arch.config_key:
         g[arch.config_key] = dict(arch.config)
@@ -252,8 +321,13 @@ def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root)
     return True
 
 
-def build_meta(init_args: dict[str, Any], class_path: str = "hilmd.model.HiLMD", rewrite: bool = True,
-               attn: str | None = "eager", device: str | torch.device = "meta"):
+def build_meta(
+    init_args: dict[str, Any],
+    class_path: str = "hilmd.model.HiLMD",
+    rewrite: bool = True,
+    attn: str | None = "eager",
+    device: str | torch.device = "meta",
+):
     """The model of ``model.init_args`` on the meta device (weights paths rewritten unless told not to).
 
     ``attn``: the attention implementation of every transformers part. ``eager`` (the default) is
@@ -280,14 +354,23 @@ def build_meta(init_args: dict[str, Any], class_path: str = "hilmd.model.HiLMD",
 
 # -- a batch of the model's shapes --------------------------------------------------------------------
 #: a ROLISP answer of typical length (DRAMA's captions: risk object, intention, suggestion)
-EXAMPLE_ANSWER = ("There is a pedestrian crossing the road in front of the ego car. The ego car may move straight "
-                  "ahead. Please slow down.")
+EXAMPLE_ANSWER = (
+    "There is a pedestrian crossing the road in front of the ego car. The ego car may move straight "
+    "ahead. Please slow down."
+)
 
 
-def example_batch(model, batch_size: int = 1, hr_size: int | None = 1000, num_hr_frames: int = 1,
-                  answer: str = EXAMPLE_ANSWER, device: str | torch.device = "meta",
-                  dtype: torch.dtype = torch.float32, video_size: int | None = None,
-                  num_frames: int | None = None) -> dict:
+def example_batch(
+    model,
+    batch_size: int = 1,
+    hr_size: int | None = 1000,
+    num_hr_frames: int = 1,
+    answer: str = EXAMPLE_ANSWER,
+    device: str | torch.device = "meta",
+    dtype: torch.dtype = torch.float32,
+    video_size: int | None = None,
+    num_frames: int | None = None,
+) -> dict:
     """A training batch for ``model`` (a built ``HiLMD``): ``num_frames`` random frames of
     ``video_size``² (default: the model's own), ``num_hr_frames`` HR frames of ``hr_size``², the
     prompt and ``answer`` through its own text processor (so the LLM reads exactly the tokens

@@ -56,32 +56,47 @@ MEMORY_METHOD = (
 
 
 # -- the real model at paper size ------------------------------------------------------------------------
-REPO = Path(__file__).resolve().parents[1]   # the configs are the checkout's (not $HILMD_HOME's)
+REPO = Path(__file__).resolve().parents[1]  # the configs are the checkout's (not $HILMD_HOME's)
 PAPER_CONFIGS = ("configs/hilmd.yaml", "configs/data/drama.yaml", "configs/scale/paper.yaml")
 VIDEO_SIZE = 224
 #: ``--text visual``: the LLM reads the visual tokens, a bos and a one-word answer only
 VISUAL_ONLY = {"prompt": {"text": "", "template": "{image}{prompt}"}, "answer": "Stop."}
 
 
-def row_overrides(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen") -> list[str]:
+def row_overrides(
+    kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen"
+) -> list[str]:
     """The command-line overrides of ``sweeps/rows/resolution/<kind>-<R>.yaml`` at any R."""
     if kind == "baseline":
-        out = ["--model.init_args.vision.st_adapter=true", "--model.init_args.spatial.enabled=false",
-               f"--data.init_args.video_size={resolution}", f"--model.init_args.vision.input_size={resolution}"]
+        out = [
+            "--model.init_args.vision.st_adapter=true",
+            "--model.init_args.spatial.enabled=false",
+            f"--data.init_args.video_size={resolution}",
+            f"--model.init_args.vision.input_size={resolution}",
+        ]
     elif kind == "hilmd":
-        out = ["--model.init_args.vision.st_adapter=true", "--model.init_args.spatial.enabled=true",
-               f"--data.init_args.video_size={VIDEO_SIZE}", f"--data.init_args.hr_size={resolution}"]
+        out = [
+            "--model.init_args.vision.st_adapter=true",
+            "--model.init_args.spatial.enabled=true",
+            f"--data.init_args.video_size={VIDEO_SIZE}",
+            f"--data.init_args.hr_size={resolution}",
+        ]
         if hrs_encoder:
             out += [f"--model.init_args.spatial.encoder={hrs_encoder}"]
             if hrs_encoder != "hrs_resnet":  # the paper CNN's widths / depths are no ResNetConfig / ViTConfig
-                out += ["--model.init_args.spatial.config={}"]   # (=null does not parse for dict | None)
+                out += ["--model.init_args.spatial.config={}"]  # (=null does not parse for dict | None)
     else:
         raise ValueError(f"kind must be baseline | hilmd, got {kind!r}")
     return out + [f"--model.init_args.llm.training={training}"]
 
 
-def paper_config(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
-                 root: Path | None = None) -> dict:
+def paper_config(
+    kind: str,
+    resolution: int,
+    hrs_encoder: str | None = None,
+    training: str = "frozen",
+    root: Path | None = None,
+) -> dict:
     """The resolved config of the row (``hilmd.cli fit`` would run it with these files and overrides)."""
     from hilmd.sweeps.check import resolve
 
@@ -89,8 +104,16 @@ def paper_config(kind: str, resolution: int, hrs_encoder: str | None = None, tra
     return resolve(args + row_overrides(kind, resolution, hrs_encoder, training), root or REPO)
 
 
-def build(kind: str, resolution: int, hrs_encoder: str | None = None, training: str = "frozen",
-          text: str = "full", attn: str = "eager", batch_size: int = 1, device: str = "meta"):
+def build(
+    kind: str,
+    resolution: int,
+    hrs_encoder: str | None = None,
+    training: str = "frozen",
+    text: str = "full",
+    attn: str = "eager",
+    batch_size: int = 1,
+    device: str = "meta",
+):
     """-> (HiLMD at paper size on ``device``, one training batch of the row's shapes)."""
     from hilmd.meta import EXAMPLE_ANSWER, build_meta, example_batch
 
@@ -104,8 +127,16 @@ def build(kind: str, resolution: int, hrs_encoder: str | None = None, training: 
         raise ValueError(f"text must be full | visual, got {text!r}")
     model = build_meta(init_args, config["model"]["class_path"], attn=attn, device=device)
     d = config["data"]["init_args"]
-    batch = example_batch(model, batch_size, hr_size=d["hr_size"], num_hr_frames=d.get("num_hr_frames") or 1,
-                          answer=answer, video_size=d["video_size"], num_frames=d["num_frames"], device=device)
+    batch = example_batch(
+        model,
+        batch_size,
+        hr_size=d["hr_size"],
+        num_hr_frames=d.get("num_hr_frames") or 1,
+        answer=answer,
+        video_size=d["video_size"],
+        num_frames=d["num_frames"],
+        device=device,
+    )
     return model, batch
 
 
@@ -192,9 +223,11 @@ def memory_estimate(model, batch) -> dict[str, float]:
     trainable, frozen = parameter_split(model)
     model = model.to(torch.bfloat16).train()
     if getattr(model, "detector", None) is not None:
-        model.detector.float()   # HiLMD runs its detector in fp32 (it casts H and the keys to float)
-    x = {k: v.to(torch.bfloat16) if isinstance(v, torch.Tensor) and v.is_floating_point() else v
-         for k, v in batch.items()}
+        model.detector.float()  # HiLMD runs its detector in fp32 (it casts H and the keys to float)
+    x = {
+        k: v.to(torch.bfloat16) if isinstance(v, torch.Tensor) and v.is_floating_point() else v
+        for k, v in batch.items()
+    }
     from hilmd.meta import meta_forward
 
     with meta_forward():
@@ -209,23 +242,26 @@ def memory_estimate(model, batch) -> dict[str, float]:
     }
 
 
-def profile(resolutions: list[int], counting: Counting = "flops", hrs_encoder: str | None = None,
-            text: str = "full") -> list[dict]:
+def profile(
+    resolutions: list[int], counting: Counting = "flops", hrs_encoder: str | None = None, text: str = "full"
+) -> list[dict]:
     rows = []
     for kind in ("baseline", "hilmd"):
         for r in resolutions:
             model, batch = build(kind, r, hrs_encoder, text=text)
             flops, parts = count_forward_flops(model, batch, counting)
             mem = memory_estimate(model, batch)
-            rows.append({
-                "model": kind,
-                "resolution": int(r),
-                "flops": float(flops),
-                "train_memory_gb": round(mem["train_memory_gb"], 3),
-                "llm_tokens": llm_tokens(model, batch),
-                "parts": parts,
-                **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"},
-            })
+            rows.append(
+                {
+                    "model": kind,
+                    "resolution": int(r),
+                    "flops": float(flops),
+                    "train_memory_gb": round(mem["train_memory_gb"], 3),
+                    "llm_tokens": llm_tokens(model, batch),
+                    "parts": parts,
+                    **{k: round(v, 3) for k, v in mem.items() if k != "train_memory_gb"},
+                }
+            )
     return rows
 
 
@@ -244,20 +280,32 @@ def reading(counting: Counting = "macs") -> list[dict]:
         for c in COUNTINGS:
             k = f"count_{c}"
             lo, hi = counts["baseline", 224][k] / 1e10, counts["baseline", 1000][k] / 1e10
-            out.append({"counting": c, "text": text, "llm_tokens": tokens, "baseline_224": round(lo, 1),
-                        "baseline_1000": round(hi, 1), "baseline_growth": round(hi / lo, 2),
-                        "hilmd_growth": round(counts["hilmd", 1000][k] / counts["hilmd", 224][k], 3)})
+            out.append(
+                {
+                    "counting": c,
+                    "text": text,
+                    "llm_tokens": tokens,
+                    "baseline_224": round(lo, 1),
+                    "baseline_1000": round(hi, 1),
+                    "baseline_growth": round(hi / lo, 2),
+                    "hilmd_growth": round(counts["hilmd", 1000][k] / counts["hilmd", 224][k], 3),
+                }
+            )
     return out
 
 
 def reading_table(rows: list[dict]) -> str:
     p = PAPER_FLOPS_1E10["baseline"]
-    lines = ["| counting | LLM tokens | baseline 224² | baseline 1000² | growth | HiLM-D growth |",
-             "|---|---|---|---|---|---|",
-             f"| paper | ? | {p[224]} | {p[1000]} | {PAPER_GROWTH['baseline']}× | {PAPER_GROWTH['hilmd']}× |"]
+    lines = [
+        "| counting | LLM tokens | baseline 224² | baseline 1000² | growth | HiLM-D growth |",
+        "|---|---|---|---|---|---|",
+        f"| paper | ? | {p[224]} | {p[1000]} | {PAPER_GROWTH['baseline']}× | {PAPER_GROWTH['hilmd']}× |",
+    ]
     for r in rows:
-        lines.append(f"| {r['counting']} | {r['llm_tokens']} | {r['baseline_224']} | {r['baseline_1000']} | "
-                     f"{r['baseline_growth']}× | {r['hilmd_growth']}× |")
+        lines.append(
+            f"| {r['counting']} | {r['llm_tokens']} | {r['baseline_224']} | {r['baseline_1000']} | "
+            f"{r['baseline_growth']}× | {r['hilmd_growth']}× |"
+        )
     return "\n".join(lines) + "\n\n" + "\n".join(f"{k}: {v}" for k, v in COUNTINGS.items())
 
 
@@ -410,11 +458,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--params", action="store_true", help="print trainable parameter counts per part at paper size"
     )
-    p.add_argument("--reading", action="store_true",
-                   help="the baseline's counts under each counting (all / modules / paper) x text setting")
-    p.add_argument("--text", choices=["full", "visual"], default="full",
-                   help="full: the prompt and a ROLISP answer beside the 32 visual tokens; visual: the visual "
-                   "tokens, a bos and a one-word answer")
+    p.add_argument(
+        "--reading",
+        action="store_true",
+        help="the baseline's counts under each counting (all / modules / paper) x text setting",
+    )
+    p.add_argument(
+        "--text",
+        choices=["full", "visual"],
+        default="full",
+        help="full: the prompt and a ROLISP answer beside the 32 visual tokens; visual: the visual "
+        "tokens, a bos and a one-word answer",
+    )
     p.add_argument(
         "--hrs-encoder",
         default=None,

@@ -22,13 +22,15 @@ def test_one_training_step_per_phase():
     for phase in ("forward", "backward", "optimizer"):
         for s in row["steps"]:
             assert s[phase]["seconds"] > 0 and s[phase]["peak_gb"] > 0.1
-    first, second = (s["loss"] for s in row["steps"])
-    assert math.isfinite(first) and math.isfinite(second) and first != second  # the optimizer step moved weights
+    assert all(math.isfinite(s["loss"]) for s in row["steps"])
+    assert row["groups"] == 2 and all(s["moved"] == 2 for s in row["steps"])  # both groups' weights moved
     assert row["build"]["peak_gb"] <= row["steps"][-1]["optimizer"]["ru_maxrss_gb"] + 1e-6
 
 
 def test_baseline_and_the_argument_defaults(capsys):
     step = _module()
-    assert step.main(["--scale", "smoke", "--models", "baseline", "--resolutions", "64", "--dtype", "fp32"]) == 0
+    assert (
+        step.main(["--scale", "smoke", "--models", "baseline", "--resolutions", "64", "--dtype", "fp32"]) == 0
+    )
     out = capsys.readouterr().out
     assert "baseline @ 64²" in out and "step 0 optimizer" in out

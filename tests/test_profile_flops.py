@@ -131,12 +131,12 @@ def test_module_total_sees_only_linear_and_conv_modules():
     class Toy(nn.Module):
         def __init__(self):
             super().__init__()
-            self.a = nn.Linear(8, 16, bias=False)
+            self.enc = nn.Sequential(nn.Linear(8, 16, bias=False))   # a container is not counted itself
             self.b = nn.Linear(16, 16, bias=False)   # called functionally below
             self.c = nn.Conv1d(16, 4, 1, bias=False)
 
         def forward(self, x):                        # x: 1 x 10 x 8
-            h = self.a(x)                            # 10 * 8 * 16 MACs
+            h = self.enc(x)                          # 10 * 8 * 16 MACs
             h = F.linear(h, self.b.weight)           # 10 * 16 * 16, invisible to hooks
             att = (h @ h.transpose(1, 2)).softmax(-1) @ h   # 2 * 10 * 10 * 16, invisible
             return self.c(att.transpose(1, 2))       # 10 * 16 * 4
@@ -146,4 +146,4 @@ def test_module_total_sees_only_linear_and_conv_modules():
         toy(torch.randn(1, 10, 8))
     assert fc.total == 10 * 8 * 16 + 10 * 16 * 16 + 2 * 10 * 10 * 16 + 10 * 16 * 4
     assert module_total(fc, toy) == 10 * 8 * 16 + 10 * 16 * 4
-    assert module_total(fc, toy, keep=lambda name, m: name != "a") == 10 * 16 * 4
+    assert module_total(fc, toy, keep=lambda name, m: name != "enc.0") == 10 * 16 * 4

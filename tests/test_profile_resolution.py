@@ -72,7 +72,7 @@ def test_llm_part_matches_closed_form(baseline_224):
     model, batch, (_, parts) = baseline_224
     T = prof.llm_tokens(model, batch)
     D, F, L, V, H = 4096, 11008, 32, 32000, 32
-    added = len(model.text_processor.tokenizer) - V   # <image>: one row of the extended head
+    added = len(model.text_processor.tokenizer) - V  # <image>: one row of the extended head
     per_layer = T * (4 * D * D + 3 * D * F) + 2 * H * T * T * (D // H)
     assert parts["llm"] == L * per_layer + T * D * (V + added)
 

@@ -19,8 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 def paper():
     from hilmd.meta import build_meta, example_batch, without_weights
 
-    config = chk.resolve(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-                          "--config", "configs/scale/paper.yaml"], ROOT)
+    config = chk.resolve(
+        [
+            "fit",
+            "--config",
+            "configs/hilmd.yaml",
+            "--config",
+            "configs/data/drama.yaml",
+            "--config",
+            "configs/scale/paper.yaml",
+        ],
+        ROOT,
+    )
     args, rewrites = without_weights(config["model"]["init_args"])
     model = build_meta(args, rewrite=False)
     return model, rewrites, example_batch(model, 1)
@@ -50,7 +60,13 @@ def test_paper_model_has_the_releases_shapes(paper):
 
 def test_paper_forward_on_meta(paper):
     model, _, batch = paper
-    assert tuple(batch["video"].shape) == (1, 5, 3, 224, 224) and tuple(batch["hr"].shape) == (1, 1, 3, 1000, 1000)
+    assert tuple(batch["video"].shape) == (1, 5, 3, 224, 224) and tuple(batch["hr"].shape) == (
+        1,
+        1,
+        3,
+        1000,
+        1000,
+    )
     losses, _ = model(batch)
     assert losses["loss"].is_meta and losses["loss"].shape == ()
 
@@ -102,26 +118,34 @@ parameters:
   config:
     values:
 {values}
-command: [${{env}}, python, -m, hilmd.cli, fit, --config, configs/hilmd.yaml, --config, configs/data/drama.yaml,
+command: ["${{env}}", python, -m, hilmd.cli, fit, --config, configs/hilmd.yaml, --config, configs/data/drama.yaml,
           --config, configs/scale/paper.yaml, --test_after_fit=true, "${{args}}"]
 """)
     return root
 
 
 def test_a_broken_row_fails_the_check(tmp_path, capsys):
-    root = _repo_with(tmp_path, {
-        "good.yaml": "model.init_args.spatial.num_p_adapters: 2\n",
-        "decoder.yaml": "model.init_args.llm.kind: text_decoder\n",        # beside the inherited llm.pretrained
-        "typo.yaml": "model.init_args.spatial.num_p_adaptors: 2\n",        # no such setting
-        "frames.yaml": "data.init_args.video_size: 336\n",                 # the ViT takes 224^2
-    })
+    root = _repo_with(
+        tmp_path,
+        {
+            "good.yaml": "model.init_args.spatial.num_p_adapters: 2\n",
+            "decoder.yaml": "model.init_args.llm.kind: text_decoder\n",  # beside the inherited llm.pretrained
+            "typo.yaml": "model.init_args.spatial.num_p_adaptors: 2\n",  # no such setting
+            "frames.yaml": "data.init_args.video_size: 336\n",  # the ViT takes 224^2
+        },
+    )
     rc = chk.check_files([root / "sweeps" / "broken.yaml"], "paper")
     out = capsys.readouterr().out
     assert rc == 1
-    line = {name: next(x for x in out.splitlines() if f"| {name} |" in x)
-            for name in ("config=good", "config=decoder", "config=typo", "config=frames")}
+    line = {
+        name: next(x for x in out.splitlines() if f"| {name} |" in x)
+        for name in ("config=good", "config=decoder", "config=typo", "config=frames")
+    }
     assert line["config=good"].endswith("| OK")
-    assert "ERROR (model.init_args.llm" in line["config=decoder"] and "llm.pretrained must be null" in line["config=decoder"]
+    assert (
+        "ERROR (model.init_args.llm" in line["config=decoder"]
+        and "llm.pretrained must be null" in line["config=decoder"]
+    )
     assert "ERROR" in line["config=typo"] and "num_p_adaptors" in line["config=typo"]
     assert "ERROR (data.init_args)" in line["config=frames"] and "224" in line["config=frames"]
     assert "3 failed" in out
@@ -140,9 +164,23 @@ def test_the_runner_stops_before_the_first_cell(tmp_path):
 
 def test_memory_grows_with_the_batch():
     """The estimate at the scale's per-device batch: activations scale with it, weights do not."""
-    config = chk.resolve(["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
-                          "--config", "configs/scale/smoke.yaml"], ROOT)
-    one = chk.check_config({**config, "data": {"init_args": {**config["data"]["init_args"], "batch_size": 1}}})
-    four = chk.check_config({**config, "data": {"init_args": {**config["data"]["init_args"], "batch_size": 4}}})
+    config = chk.resolve(
+        [
+            "fit",
+            "--config",
+            "configs/hilmd.yaml",
+            "--config",
+            "configs/data/drama.yaml",
+            "--config",
+            "configs/scale/smoke.yaml",
+        ],
+        ROOT,
+    )
+    one = chk.check_config(
+        {**config, "data": {"init_args": {**config["data"]["init_args"], "batch_size": 1}}}
+    )
+    four = chk.check_config(
+        {**config, "data": {"init_args": {**config["data"]["init_args"], "batch_size": 4}}}
+    )
     assert one.ok and four.ok and one.trainable == four.trainable > 0
     assert four.memory_gb > one.memory_gb

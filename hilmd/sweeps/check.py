@@ -37,14 +37,33 @@ import torch
 
 from hilmd.sweeps.spec import Cell, Sweep
 
-GROUPS = ("vision", "spatial", "projection", "llm", "detector", "loss", "optim", "generation", "prompt",
-          "evaluation")
+GROUPS = (
+    "vision",
+    "spatial",
+    "projection",
+    "llm",
+    "detector",
+    "loss",
+    "optim",
+    "generation",
+    "prompt",
+    "evaluation",
+)
 # which settings group a failing builder belongs to (the innermost frame of these names wins)
 _BUILDERS = {
-    "build_vit": "vision", "TemporalStream": "vision", "build_backbone": "spatial", "HRSEncoder": "spatial",
-    "PAdapter": "spatial", "build_qformer": "projection", "QFormerProjection": "projection",
-    "LinearProjection": "projection", "build_causal_lm": "llm", "build_tokenizer": "llm", "LanguageModel": "llm",
-    "QueryAwareDetector": "detector", "MLPDetector": "detector",
+    "build_vit": "vision",
+    "TemporalStream": "vision",
+    "build_backbone": "spatial",
+    "HRSEncoder": "spatial",
+    "PAdapter": "spatial",
+    "build_qformer": "projection",
+    "QFormerProjection": "projection",
+    "LinearProjection": "projection",
+    "build_causal_lm": "llm",
+    "build_tokenizer": "llm",
+    "LanguageModel": "llm",
+    "QueryAwareDetector": "detector",
+    "MLPDetector": "detector",
 }
 
 
@@ -65,8 +84,14 @@ class CellCheck:
         if not self.ok:
             where = f" ({self.key})" if self.key else ""
             return f"{head} | ERROR{where}: {self.error}"
-        mem = f"{self.memory_gb:.1f} GB/GPU (batch {self.batch_size})" if self.memory_gb is not None else "memory n/a"
-        return (f"{head} | trainable {self.trainable / 1e6:.1f}M | frozen {self.frozen / 1e6:.1f}M | {mem} | OK")
+        mem = (
+            f"{self.memory_gb:.1f} GB/GPU (batch {self.batch_size})"
+            if self.memory_gb is not None
+            else "memory n/a"
+        )
+        return (
+            f"{head} | trainable {self.trainable / 1e6:.1f}M | frozen {self.frozen / 1e6:.1f}M | {mem} | OK"
+        )
 
 
 class ConfigError(ValueError):
@@ -87,7 +112,7 @@ def _resolver():
 
         class _Resolve(HiLMDCLI):
             def parse_arguments(self, parser, args):
-                self.config = {"subcommand": None}   # the parser only: each cell is parsed by ``resolve``
+                self.config = {"subcommand": None}  # the parser only: each cell is parsed by ``resolve``
 
             def _parse_ckpt_path(self):
                 pass
@@ -119,9 +144,9 @@ def resolve(args: list[str], root: str | Path) -> dict[str, Any]:
     with contextlib.chdir(root), contextlib.redirect_stderr(err):
         try:
             config = cli.parser.parse_args(list(args))
-        except SystemExit as exc:   # jsonargparse reports a bad config on stderr and exits
+        except SystemExit as exc:  # jsonargparse reports a bad config on stderr and exits
             text = err.getvalue()
-            text = text[text.find("error:"):] if "error:" in text else text
+            text = text[text.find("error:") :] if "error:" in text else text
             message = " ".join(line.strip() for line in text.strip().splitlines()[:8])
             raise ConfigError(message or f"the CLI parser exited with {exc.code}", _key_in(message)) from None
     sub = config.get("subcommand")
@@ -135,7 +160,7 @@ def _key_in(message: str) -> str | None:
     m = re.search(r"(?:model|data|trainer)(?:\.[A-Za-z_][A-Za-z0-9_]*)+", message or "")
     if m:
         return m.group(0)
-    m = re.search(rf"\b({'|'.join(GROUPS)})\.([a-z_]+)\b", message or "")   # the model's own messages
+    m = re.search(rf"\b({'|'.join(GROUPS)})\.([a-z_]+)\b", message or "")  # the model's own messages
     return f"model.init_args.{m.group(1)}.{m.group(2)}" if m else None
 
 
@@ -168,18 +193,29 @@ def unknown_config_keys(init_args: dict[str, Any]) -> list[tuple[str, list[str],
         if known is not None:
             bad = sorted(set(spatial["config"]) - known)
             out.append(("model.init_args.spatial.config", bad, f"{name} (spatial.encoder {encoder})"))
-    if projection.get("type", "linear") != "linear" and projection.get("config") and not projection.get("pretrained"):
+    if (
+        projection.get("type", "linear") != "linear"
+        and projection.get("config")
+        and not projection.get("pretrained")
+    ):
         from transformers import Blip2QFormerConfig
 
-        out.append(("model.init_args.projection.config", _unknown(Blip2QFormerConfig, projection["config"]),
-                    "Blip2QFormerConfig"))
+        out.append(
+            (
+                "model.init_args.projection.config",
+                _unknown(Blip2QFormerConfig, projection["config"]),
+                "Blip2QFormerConfig",
+            )
+        )
     if llm.get("config") and not llm.get("pretrained"):
         from transformers import CONFIG_MAPPING
 
         model_type = llm["config"].get("model_type", "llama")
         if model_type in CONFIG_MAPPING:
             cls = CONFIG_MAPPING[model_type]
-            out.append(("model.init_args.llm.config", _unknown(cls, llm["config"], {"model_type"}), cls.__name__))
+            out.append(
+                ("model.init_args.llm.config", _unknown(cls, llm["config"], {"model_type"}), cls.__name__)
+            )
     return [(k, bad, what) for k, bad, what in out if bad]
 
 
@@ -225,12 +261,16 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
     blob = json.dumps([model_cfg, shapes], sort_keys=True, default=str)
     if cache is not None and blob in cache:
         hit = cache[blob]
-        return CellCheck(label, hit.ok, hit.trainable, hit.frozen, hit.memory_gb, hit.batch_size, hit.error,
-                         hit.key, 0.0)
+        return CellCheck(
+            label, hit.ok, hit.trainable, hit.frozen, hit.memory_gb, hit.batch_size, hit.error, hit.key, 0.0
+        )
     try:
         for key, bad, what in unknown_config_keys(init_args):
-            raise ConfigError(f"{bad} are not settings of {what}: the model would ignore them "
-                              "(inherited from another architecture?)", key)
+            raise ConfigError(
+                f"{bad} are not settings of {what}: the model would ignore them "
+                "(inherited from another architecture?)",
+                key,
+            )
         try:
             init_args, _ = without_weights(init_args)
         except UnknownWeights as err:
@@ -242,16 +282,26 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
         from hilmd.profile import memory_estimate
 
         trainable, frozen = _count(model)
-        half = sorted({n for n, p in model.named_parameters() if p.requires_grad
-                       and p.dtype in (torch.float16, torch.bfloat16)})
+        half = sorted(
+            {
+                n
+                for n, p in model.named_parameters()
+                if p.requires_grad and p.dtype in (torch.float16, torch.bfloat16)
+            }
+        )
         if half:
-            raise ConfigError(f"{len(half)} trainable parameters in half precision (e.g. {half[0]}): AdamW would "
-                              "update them in float16 / bfloat16", _owner_key(half[0]))
+            raise ConfigError(
+                f"{len(half)} trainable parameters in half precision (e.g. {half[0]}): AdamW would "
+                "update them in float16 / bfloat16",
+                _owner_key(half[0]),
+            )
         try:
             mem = memory_estimate(model, _batch(model, shapes, batch))
         except Exception as err:
-            raise ConfigError(f"forward pass with the data's shapes {shapes}: {type(err).__name__}: {err}",
-                              _group_of(err) or "data.init_args") from None
+            raise ConfigError(
+                f"forward pass with the data's shapes {shapes}: {type(err).__name__}: {err}",
+                _group_of(err) or "data.init_args",
+            ) from None
         result = CellCheck(label, True, trainable, frozen, round(mem["train_memory_gb"], 2), batch)
     except ConfigError as err:
         result = CellCheck(label, False, error=str(err), key=err.key)
@@ -284,9 +334,14 @@ def _count(model) -> tuple[int, int]:
 def _batch(model, shapes: dict, batch_size: int) -> dict:
     from hilmd.meta import example_batch
 
-    return example_batch(model, batch_size, hr_size=shapes.get("hr_size") or 1000,
-                         num_hr_frames=shapes.get("num_hr_frames") or 1,
-                         video_size=shapes.get("video_size"), num_frames=shapes.get("num_frames"))
+    return example_batch(
+        model,
+        batch_size,
+        hr_size=shapes.get("hr_size") or 1000,
+        num_hr_frames=shapes.get("num_hr_frames") or 1,
+        video_size=shapes.get("video_size"),
+        num_frames=shapes.get("num_frames"),
+    )
 
 
 def check_cell(sweep: Sweep, cell: Cell, cache: dict | None = None) -> CellCheck:
@@ -299,8 +354,9 @@ def check_cell(sweep: Sweep, cell: Cell, cache: dict | None = None) -> CellCheck
     return check_config(config, cell.label, cache)
 
 
-def check_sweep(sweep: Sweep, scale: str, only: list[str] | None = None, log=print,
-                cache: dict | None = None) -> list[CellCheck]:
+def check_sweep(
+    sweep: Sweep, scale: str, only: list[str] | None = None, log=print, cache: dict | None = None
+) -> list[CellCheck]:
     """Check every cell of ``sweep`` at ``scale`` (seed 0), one printed line each."""
     from hilmd.env import setup_environment
 
@@ -334,8 +390,10 @@ def check_files(paths: list[Path], scale: str, only: list[str] | None = None, lo
             continue
         total += len(results)
         failed += [f"{sweep.name} | {r.label}" for r in results if not r.ok]
-    log(f"[check] {total} cell(s) at scale {scale} in {time.monotonic() - start:.0f}s: "
-        + (f"{len(failed)} failed" if failed else "all OK"))
+    log(
+        f"[check] {total} cell(s) at scale {scale} in {time.monotonic() - start:.0f}s: "
+        + (f"{len(failed)} failed" if failed else "all OK")
+    )
     return 1 if failed else 0
 
 
@@ -347,6 +405,8 @@ def preflight(sweep: Sweep, scale: str, only: list[str] | None = None, log=print
     log(f"[sweep] {sweep.name}: preflight of every cell at scale {scale} (python -m hilmd.sweep check)")
     bad = [r for r in check_sweep(sweep, scale, only, log) if not r.ok]
     if bad:
-        raise SweepError(f"{sweep.name}: {len(bad)} cell(s) fail the preflight check, nothing was run: "
-                         + "; ".join(f"{r.label}: {r.key or r.error}" for r in bad))
+        raise SweepError(
+            f"{sweep.name}: {len(bad)} cell(s) fail the preflight check, nothing was run: "
+            + "; ".join(f"{r.label}: {r.key or r.error}" for r in bad)
+        )
     log(f"[sweep] preflight OK in {time.monotonic() - start:.0f}s")
