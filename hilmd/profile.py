@@ -385,6 +385,14 @@ def plot(rows: list[dict], counting: str, path: Path) -> None:
         rs = [r for r in rows if r["model"] == kind]
         x = [r["resolution"] for r in rs]
         a.plot(x, [r["flops"] / 1e10 for r in rs], "o-", color=color, label=f"{kind} (ours, measured)")
+        macs = 1 if counting == "macs" else 2  # the paper's counting is in MACs, as its numbers are
+        a.plot(
+            x,
+            [r["parts"]["count_paper"] / macs / 1e10 for r in rs],
+            "^:",
+            color=color,
+            label=f"{kind} (ours, the paper's counting: MACs of nn.Linear / nn.Conv calls)",
+        )
         b.plot(x, [r["train_memory_gb"] for r in rs], "o-", color=color, label=f"{kind} (estimate)")
     px = sorted(PAPER_FLOPS_1E10["baseline"])
     a.plot(

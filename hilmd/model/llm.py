@@ -32,7 +32,7 @@ class AddedTokens(nn.Module):
 
     def __init__(self, base_embed: nn.Embedding, n: int):
         super().__init__()
-        w = base_embed.weight.detach()
+        w = base_embed.weight.detach().float()   # trainable rows in fp32 beside a half-precision LLM (cast at use)
         mean, std = w.mean(0), w.std(0)
         g = torch.Generator().manual_seed(0)
         noise = torch.randn(n, w.shape[1], generator=g).to(w) * std * 0.1
