@@ -49,21 +49,17 @@ GROUPS = (
     "prompt",
     "evaluation",
 )
-# which settings group a failing builder belongs to (the innermost frame of these names wins)
-_BUILDERS = {
-    "build_vit": "vision",
-    "TemporalStream": "vision",
-    "build_backbone": "spatial",
-    "HRSEncoder": "spatial",
-    "PAdapter": "spatial",
-    "build_qformer": "projection",
-    "QFormerProjection": "projection",
-    "LinearProjection": "projection",
-    "build_causal_lm": "llm",
-    "build_tokenizer": "llm",
-    "LanguageModel": "llm",
-    "QueryAwareDetector": "detector",
-    "MLPDetector": "detector",
+# which settings group a failing part belongs to: the innermost hilmd/model/<file>.py frame decides
+_FILES = {
+    "vision.py": "vision",
+    "st_adapter.py": "vision",
+    "hrs_encoder.py": "spatial",
+    "p_adapter.py": "spatial",
+    "projection.py": "projection",
+    "llm.py": "llm",
+    "tokenizer.py": "llm",
+    "detector.py": "detector",
+    "loss.py": "loss",
 }
 
 
@@ -157,7 +153,7 @@ def _key_in(message: str) -> str | None:
     """The dotted config key a parser message names, if any."""
     import re
 
-    m = re.search(r"(?:model|data|trainer)(?:\.[A-Za-z_][A-Za-z0-9_]*)+", message or "")
+    m = re.search(r"\b(?:(?:model|data)\.init_args|trainer)(?:\.[A-Za-z_][A-Za-z0-9_]*)+", message or "")
     if m:
         return m.group(0)
     m = re.search(rf"\b({'|'.join(GROUPS)})\.([a-z_]+)\b", message or "")  # the model's own messages
@@ -236,11 +232,9 @@ def _unknown(cls, config: dict, extra: set[str] = frozenset()) -> list[str]:
 def _group_of(exc: BaseException) -> str | None:
     group = None
     for frame in traceback.extract_tb(exc.__traceback__):
-        for name, g in _BUILDERS.items():
-            if frame.name == name or frame.name == "__init__" and name in (frame.line or ""):
-                group = g
-        if frame.name in _BUILDERS:
-            group = _BUILDERS[frame.name]
+        path = Path(frame.filename)
+        if path.parent.name == "model" and path.name in _FILES:
+            group = _FILES[path.name]
     return f"model.init_args.{group}" if group else None
 
 
