@@ -147,7 +147,10 @@ def test_a_broken_row_fails_the_check(tmp_path, capsys):
         and "llm.pretrained must be null" in line["config=decoder"]
     )
     assert "ERROR" in line["config=typo"] and "num_p_adaptors" in line["config=typo"]
-    assert "ERROR (data.init_args)" in line["config=frames"] and "224" in line["config=frames"]
+    assert (
+        "ERROR (data.init_args / model.init_args.vision)" in line["config=frames"]
+        and "224" in line["config=frames"]
+    )
     assert "3 failed" in out
 
 

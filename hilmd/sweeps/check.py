@@ -294,7 +294,7 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
         except Exception as err:
             raise ConfigError(
                 f"forward pass with the data's shapes {shapes}: {type(err).__name__}: {err}",
-                _group_of(err) or "data.init_args",
+                " / ".join(k for k in ("data.init_args", _group_of(err)) if k),
             ) from None
         result = CellCheck(label, True, trainable, frozen, round(mem["train_memory_gb"], 2), batch)
     except ConfigError as err:
