@@ -37,7 +37,7 @@ class AddedTokens(nn.Module):
 
     def __init__(self, base_embed: nn.Embedding, n: int):
         super().__init__()
-        w = base_embed.weight.detach()
+        w = base_embed.weight.detach().float()   # trainable rows in fp32 beside a half-precision LLM (cast at use)
         mean, std = w.mean(0), w.std(0)
         g = torch.Generator().manual_seed(0)
         noise = torch.randn(n, w.shape[1], generator=g).to(w) * std * 0.1
@@ -60,7 +60,7 @@ class ExtendedEmbedding(nn.Module):
         added = self.added[0]
         is_new = ids >= added.base_vocab
         out = self.base(ids.clamp(max=added.base_vocab - 1))
-        if is_new.any():
+        if is_new.is_meta or is_new.any():
             new = added.embed.to(out.dtype)[(ids - added.base_vocab).clamp(min=0)]
             out = torch.where(is_new[..., None], new, out)
         return out
