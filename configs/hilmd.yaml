@@ -14,6 +14,8 @@
 #   HILMD_VISION_PATH   Blip2VisionModel folder (EVA-CLIP ViT-g/14, 39 blocks, ln_vision)
 #   HILMD_QFORMER_PATH  Q-Former folder + hilmd_projection.safetensors (query tokens, llama_proj)
 #   HILMD_LLM_PATH      causal LM + tokenizer folder (Vicuna-7B; OPT-1.3B for Table generator)
+#   HILMD_INSTRUCTBLIP_QFORMER_PATH, HILMD_VIDEO_QFORMER_PATH: the InstructBLIP / Video-LLaMA rows'
+#                       Q-Former folders (convert --base instructblip / video_llama)
 # Compose a scale overlay last (configs/scale/*.yaml) to run elsewhere.
 model:
   class_path: hilmd.model.HiLMD
@@ -24,6 +26,9 @@ model:
     projection:
       type: qformer
       pretrained: ${HILMD_QFORMER_PATH}
+      # the other bases' projection weights (read only by the rows that use them, configs/base/):
+      instruct_pretrained: ${HILMD_INSTRUCTBLIP_QFORMER_PATH}   # InstructBLIP's Q-Former
+      video_pretrained: ${HILMD_VIDEO_QFORMER_PATH}             # Video-LLaMA's video Q-Former
     llm:
       pretrained: ${HILMD_LLM_PATH}
       dtype: float16

@@ -126,6 +126,7 @@ class Architecture:
 ARCHITECTURES: dict[str, Architecture] = {
     "HILMD_VISION_PATH": Architecture("EVA-CLIP ViT-g/14", "vision", EVA_VIT_G, {"kind": "blip2"}),
     "HILMD_QFORMER_PATH": Architecture("BLIP-2 Q-Former", "projection", BLIP2_QFORMER),
+    "HILMD_INSTRUCTBLIP_QFORMER_PATH": Architecture("InstructBLIP Q-Former", "projection", BLIP2_QFORMER),
     "HILMD_VIDEO_QFORMER_PATH": Architecture(
         "Video-LLaMA video Q-Former", "projection", VIDEO_QFORMER, config_key="video_config"
     ),
@@ -140,7 +141,7 @@ ARCHITECTURES: dict[str, Architecture] = {
 #: the settings fields that hold a weights path, per group (a new part adds its field here)
 WEIGHT_FIELDS = {
     "vision": ("pretrained",),
-    "projection": ("pretrained", "video_pretrained"),
+    "projection": ("pretrained", "video_pretrained", "proj_pretrained", "instruct_pretrained"),
     "llm": ("pretrained", "tokenizer"),
     "spatial": ("pretrained",),
 }
@@ -386,6 +387,7 @@ def example_batch(
         "has_box": torch.ones(b, dtype=torch.bool),
         "id": [f"example-{i}" for i in range(b)],
         "image_id": [f"example-{i}" for i in range(b)],
+        "prompt": [model.text_processor.prompt] * b,      # the batch contract's list (InstructBLIP reads it)
         **text,
     }
     if model.spatial_encoder is not None:

@@ -61,7 +61,7 @@ def test_model_loads_stage0_weights_through_from_pretrained(mini_artifacts):
         vision={"kind": "clip", "pretrained": str(out / "clip_vision"), "st_adapter_dim": 8, "pool_tokens": 4},
         spatial={"config": {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}, "dim": 16, "num_heads": 2,
                  "encoder": "resnet50", "pretrained": str(out / "resnet50"), "num_p_adapters": 2},
-        projection={"type": "linear", "pretrained": str(out / "projection")},
+        projection={"type": "linear", "proj_pretrained": str(out / "projection")},
         llm={"pretrained": str(out / "llm")},
         detector={"dim": 16, "num_heads": 2},
     )

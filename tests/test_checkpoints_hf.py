@@ -103,7 +103,8 @@ def _check_common(model, out, qformer_cls):
         assert torch.equal(vision.eval()(pixels).last_hidden_state, v0)
         assert torch.equal(llm.eval()(ids).logits, model.language_model(ids).logits)
     overlay = yaml.safe_load((out / "hilmd_paths.yaml").read_text())["model"]["init_args"]
-    assert overlay == {"vision": {"pretrained": str(out / "vision")}, "projection": {"pretrained": str(out / "qformer")},
+    qkey = "instruct_pretrained" if isinstance(model, InstructBlipForConditionalGeneration) else "pretrained"
+    assert overlay == {"vision": {"pretrained": str(out / "vision")}, "projection": {qkey: str(out / "qformer")},
                        "llm": {"pretrained": str(out / "llm")}}
     return qformer.eval(), extra, v0
 

@@ -58,7 +58,7 @@ def test_tiny_loss_curve_stays_in_its_band(tmp_path, monkeypatch):
         '--data.init_args.synthetic={"clips": 24, "seed": 0, "width": 512, "height": 320, "frames": 6}',
         "--data.init_args.num_workers=0",
         f"--model.init_args.vision.pretrained={art / 'clip_vision'}",
-        f"--model.init_args.projection.pretrained={art / 'projection'}",
+        f"--model.init_args.projection.proj_pretrained={art / 'projection'}",
         f"--model.init_args.llm.pretrained={art / 'llm'}",
         "--trainer.log_every_n_steps=1", "--trainer.enable_progress_bar=false"))
     _check(_losses(run), GOLDEN_TINY)

@@ -117,7 +117,7 @@ def test_a_projection_of_another_llm_width_is_refused_unless_load_proj_is_off(tm
 
 def test_instructblip_qformer_reads_the_instruction_with_its_own_tokenizer(tmp_path):
     src = write_qformer(tmp_path, instruct=True)
-    m = _minigpt4(tmp_path, instruction_aware=True)
+    m = _minigpt4(tmp_path, instruction_aware=True, pretrained=None, instruct_pretrained=str(tmp_path))
     p = m.projection
     assert p.instruction_aware and p.tokenizer is not m.llm.tokenizer
     words = p.qformer.embeddings.word_embeddings.weight
@@ -219,8 +219,12 @@ def test_lora_at_paper_size_is_the_configured_rank_on_vicuna_7b():
 
     from hilmd.model.llm import LanguageModel, build_causal_lm
 
+    from dataclasses import asdict
+
+    from hilmd.model.settings import LLMSettings
+
     cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/hilmd.yaml").read_text())
-    llm = cfg["model"]["init_args"]["llm"]
+    llm = asdict(LLMSettings()) | cfg["model"]["init_args"]["llm"]     # the paper config as resolved
     vicuna = {"model_type": "llama", "hidden_size": 4096, "intermediate_size": 11008, "num_hidden_layers": 32,
               "num_attention_heads": 32, "num_key_value_heads": 32, "vocab_size": 32000}
     with torch.device("meta"):

@@ -41,6 +41,8 @@ def test_paper_model_has_the_releases_shapes(paper):
     assert {r.key: r.architecture for r in rewrites} == {
         "model.init_args.vision.pretrained": "EVA-CLIP ViT-g/14",
         "model.init_args.projection.pretrained": "BLIP-2 Q-Former",
+        "model.init_args.projection.instruct_pretrained": "InstructBLIP Q-Former",   # (the other bases' rows)
+        "model.init_args.projection.video_pretrained": "Video-LLaMA video Q-Former",
         "model.init_args.llm.pretrained": "Vicuna-7B",
     }
     assert all(p.is_meta for p in model.parameters())

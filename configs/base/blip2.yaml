@@ -11,3 +11,4 @@ model:
       type: qformer
       frozen: false
       instruction_aware: false
+      proj_pretrained: null     # its map to the LLM: the converted folder's (or random), never stage 0's

@@ -14,3 +14,4 @@ model:
       type: qformer
       frozen: false
       instruction_aware: true
+      proj_pretrained: null     # its map to the LLM: the converted folder's (or random), never stage 0's

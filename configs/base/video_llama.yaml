@@ -2,7 +2,7 @@
 # (no ST-Adapters), BLIP-2's image Q-Former per frame (frozen, with its query tokens), a learned
 # frame position embedding, the video Q-Former (2 layers, its own 32 query tokens) and llama_proj,
 # all from Video-LLaMA's release (`python -m hilmd.checkpoints convert --base video_llama`; the
-# video Q-Former folder in $HILMD_VIDEO_QFORMER_PATH); no spatial perception stream, the detector
+# video Q-Former folder in $HILMD_VIDEO_QFORMER_PATH, configs/hilmd.yaml); no spatial perception stream, the detector
 # attends to Z_v. "+SPS": `--model.init_args.spatial.enabled=true` (then a different model from
 # "Ours", which is MiniGPT-4 + ST-Adapters + SPS).
 model:
@@ -14,4 +14,4 @@ model:
       enabled: false
     projection:
       type: video_qformer
-      video_pretrained: ${HILMD_VIDEO_QFORMER_PATH}
+      proj_pretrained: null     # its map to the LLM: the converted folder's (or random), never stage 0's

@@ -20,6 +20,7 @@ model:
       num_query_tokens: 4
       config: {hidden_size: 16, num_hidden_layers: 1, num_attention_heads: 2, intermediate_size: 32}
       video_pretrained: null
+      instruct_pretrained: null
       video_config: {num_hidden_layers: 1, num_attention_heads: 2, intermediate_size: 32}
       num_video_query_tokens: 4
     llm:

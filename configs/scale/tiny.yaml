@@ -18,11 +18,13 @@ model:
       num_heads: 4
     projection:
       type: linear
-      pretrained: artifacts/tiny-v3/projection  # aligned with the LLM in stage 0 (MiniGPT-4's llama_proj)
+      pretrained: null                          # no Q-Former at this scale (the Q-Former rows: random, below)
+      proj_pretrained: artifacts/tiny-v3/projection  # aligned with the LLM in stage 0 (MiniGPT-4's llama_proj)
       # the Q-Former rows (BLIP-2, InstructBLIP, Video-LLaMA) at this scale: random, tiny-sized
       num_query_tokens: 16
       config: {hidden_size: 128, num_hidden_layers: 2, num_attention_heads: 4, intermediate_size: 256}
       video_pretrained: null
+      instruct_pretrained: null
       video_config: {num_hidden_layers: 2, num_attention_heads: 4, intermediate_size: 256}
       num_video_query_tokens: 16
     llm:

@@ -136,7 +136,9 @@ def plan_hf(base: str, folder: str | Path) -> Plan:
     llm = _ModulePart("llm", lm, save_llm_tok)
     report.notes.append(f"llm: {type(lm).__name__} ({lm.config.model_type}, hidden {lm.config.hidden_size}) and the "
                         f"folder's tokenizer")
-    paths = {"vision": {"pretrained": "DIR/vision"}, "projection": {"pretrained": "DIR/qformer"},
+    # InstructBLIP's instruction-aware Q-Former is read from projection.instruct_pretrained
+    qkey = "instruct_pretrained" if base == "instructblip" else "pretrained"
+    paths = {"vision": {"pretrained": "DIR/vision"}, "projection": {qkey: "DIR/qformer"},
              "llm": {"pretrained": "DIR/llm"}}
     return Plan(base, [vision, qformer, llm], report, {"--hf": folder}, paths,
                 {"source_class": type(model).__name__})

@@ -166,9 +166,13 @@ class HiLMD(L.LightningModule):
                                      vision.gradient_checkpointing, vision.video)
 
         # -- projection (PROJECTIONS[projection.type]) ----------------------------------------------
-        self.projection = PROJECTIONS.get(projection.type)(ProjectionInputs(
-            projection, self.vision.dim, self.vision.num_frames, self.vision.tokens_per_frame, llm_dim,
-            local_path(projection.pretrained), local_path(projection.video_pretrained)))
+        p = projection   # the paths a type does not read are not resolved (an unset $VAR there is no error)
+        self.projection = PROJECTIONS.get(p.type)(ProjectionInputs(
+            p, self.vision.dim, self.vision.num_frames, self.vision.tokens_per_frame, llm_dim,
+            pretrained=local_path(p.pretrained),
+            video_pretrained=local_path(p.video_pretrained) if p.type == "video_qformer" else None,
+            proj_pretrained=local_path(p.proj_pretrained),
+            instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None))
         self.num_visual_tokens = self.projection.num_tokens
 
         # -- text side: placeholders, answer mask, boxes as text ----------------------------------
@@ -325,7 +329,8 @@ class HiLMD(L.LightningModule):
 
             s = self.settings
             paths = {"vision": s["vision"].pretrained, "llm": s["llm"].pretrained,
-                     "projection": s["projection"].pretrained, "hrs_encoder": s["spatial"].pretrained}
+                     "projection": (s["projection"].instruct_pretrained if s["projection"].instruction_aware
+                                   else s["projection"].pretrained), "hrs_encoder": s["spatial"].pretrained}
             self._frozen_origins = frozen_origins(self, {k: local_path(v) for k, v in paths.items()})
         return self._frozen_origins
 

@@ -16,7 +16,9 @@ Built by ``PROJECTIONS`` (``projection.type``); each kind says which of its weig
   cross-attention in every layer) whose own query tokens read all frames' queries, then
   ``llama_proj``.
 
-A pretrained Q-Former folder (``python -m hilmd.checkpoints convert``) holds the transformers
+``projection.pretrained`` is the Q-Former folder (the Q-Former types only); ``proj_pretrained`` an
+aligned linear map to the LLM given apart (stage 0's ``projection/`` for ``linear``; over a folder's
+own for the Q-Former types). A pretrained Q-Former folder (``python -m hilmd.checkpoints convert``) holds the transformers
 model (``config.json``, ``model.safetensors``) and ``hilmd_projection.safetensors`` beside it: the
 ``query_tokens`` a ``Blip2QFormerModel`` folder cannot hold, and, where the release has one, the
 linear map to its LLM (``proj.weight``, ``proj.bias``: MiniGPT-4's ``llama_proj``, BLIP-2's
@@ -62,6 +64,8 @@ class ProjectionInputs:
     llm_dim: int
     pretrained: str | None
     video_pretrained: str | None
+    proj_pretrained: str | None = None
+    instruct_pretrained: str | None = None
 
 
 PROJECTIONS: Registry[Callable[[ProjectionInputs], nn.Module]] = Registry("projection.type")
@@ -93,6 +97,38 @@ def _copy(param: torch.Tensor, value: torch.Tensor, file: str, key: str) -> None
         param.copy_(value.to(param.dtype))
 
 
+def load_linear(layer: nn.Linear, path: str | Path) -> None:
+    """``projection.proj_pretrained`` -> ``layer``: an aligned linear map to the LLM.
+
+    ``path``: a folder with ``model.safetensors`` (keys ``weight``, ``bias``; stage 0 writes it) or
+    a ``.safetensors`` / ``.pth`` file; a MiniGPT-4 checkpoint (``{"model": {"llama_proj.weight": ...}}``)
+    works as it is.
+    """
+    path = Path(path)
+    file = path / "model.safetensors" if path.is_dir() else path
+    if not file.is_file():
+        raise FileNotFoundError(f"projection.proj_pretrained: no {file}")
+    if file.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        state = load_file(str(file))
+    else:
+        state = torch.load(file, map_location="cpu", weights_only=True)
+        state = state.get("model", state)
+    for prefix in ("", "llama_proj.", "proj."):
+        if f"{prefix}weight" in state and f"{prefix}bias" in state:
+            w, b = state[f"{prefix}weight"], state[f"{prefix}bias"]
+            break
+    else:
+        raise KeyError(f"{file}: no weight/bias (or llama_proj.weight/bias) among {sorted(state)[:8]}")
+    if tuple(w.shape) != tuple(layer.weight.shape):
+        raise ValueError(f"{file}: projection weight {tuple(w.shape)} does not fit this model's "
+                         f"{tuple(layer.weight.shape)} (input width -> LLM width)")
+    with torch.no_grad():
+        layer.weight.copy_(w)
+        layer.bias.copy_(b)
+
+
 # =============================================================================================
 # linear (MiniGPT-4's llama_proj over every token)
 # =============================================================================================
@@ -105,35 +141,9 @@ class LinearProjection(nn.Module):
         self.num_tokens = num_tokens
 
     def load_pretrained(self, path: str | Path) -> None:
-        """Start from an aligned projection (MiniGPT-4's ``llama_proj``; stage 0's ``projection/``).
-
-        ``path``: a folder with ``model.safetensors`` (keys ``weight``, ``bias``; stage 0 writes it) or
-        a ``.safetensors`` / ``.pth`` file; a MiniGPT-4 checkpoint (``{"model": {"llama_proj.weight": ...}}``)
-        works as it is. The layer keeps training (MiniGPT-4 fine-tunes its projection).
-        """
-        path = Path(path)
-        file = path / "model.safetensors" if path.is_dir() else path
-        if not file.is_file():
-            raise FileNotFoundError(f"projection.pretrained: no {file}")
-        if file.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
-            state = load_file(str(file))
-        else:
-            state = torch.load(file, map_location="cpu", weights_only=True)
-            state = state.get("model", state)
-        for prefix in ("", "llama_proj.", "proj."):
-            if f"{prefix}weight" in state and f"{prefix}bias" in state:
-                w, b = state[f"{prefix}weight"], state[f"{prefix}bias"]
-                break
-        else:
-            raise KeyError(f"{file}: no weight/bias (or llama_proj.weight/bias) among {sorted(state)[:8]}")
-        if tuple(w.shape) != tuple(self.proj.weight.shape):
-            raise ValueError(f"{file}: projection weight {tuple(w.shape)} does not fit this model's "
-                             f"{tuple(self.proj.weight.shape)} (ViT width -> LLM width)")
-        with torch.no_grad():
-            self.proj.weight.copy_(w)
-            self.proj.bias.copy_(b)
+        """Start from an aligned projection (MiniGPT-4's ``llama_proj``; stage 0's ``projection/``);
+        the layer keeps training (MiniGPT-4 fine-tunes its projection). See ``load_linear``."""
+        load_linear(self.proj, path)
 
     def trainable(self, name: str) -> bool:
         return True
@@ -150,9 +160,12 @@ class LinearProjection(nn.Module):
 def _linear(x: ProjectionInputs) -> nn.Module:
     if x.settings.instruction_aware:
         raise ValueError("projection.instruction_aware needs projection.type: qformer")
-    proj = LinearProjection(x.vision_dim, x.llm_dim, x.num_frames * x.tokens_per_frame)
     if x.pretrained:
-        proj.load_pretrained(x.pretrained)
+        raise ValueError("projection.type linear has no Q-Former to load: projection.pretrained must be null "
+                         "(the linear layer's own weights are projection.proj_pretrained)")
+    proj = LinearProjection(x.vision_dim, x.llm_dim, x.num_frames * x.tokens_per_frame)
+    if x.proj_pretrained:
+        proj.load_pretrained(x.proj_pretrained)
     return proj
 
 
@@ -271,13 +284,18 @@ def _frozen(settings) -> bool:
 @PROJECTIONS.register("qformer")
 def _qformer(x: ProjectionInputs) -> nn.Module:
     s = x.settings
-    tokenizer = _qformer_tokenizer(x.pretrained) if s.instruction_aware else None
-    qformer = build_qformer(x.vision_dim, s.config, x.pretrained, s.instruction_aware,
+    # InstructBLIP's instruction-aware Q-Former is another release than BLIP-2's: its own folder
+    folder = x.instruct_pretrained if s.instruction_aware else x.pretrained
+    tokenizer = _qformer_tokenizer(folder) if s.instruction_aware else None
+    qformer = build_qformer(x.vision_dim, s.config, folder, s.instruction_aware,
                             vocab_size=len(tokenizer) if tokenizer is not None else None)
+    frozen = s.frozen if s.frozen is not None else bool(folder)
     proj = QFormerProjection(qformer, x.vision_dim, x.llm_dim, s.num_query_tokens, x.num_frames,
-                             s.instruction_aware, tokenizer, frozen=_frozen(s))
-    if x.pretrained:
-        proj.load_extra(x.pretrained, load_proj=s.load_proj)
+                             s.instruction_aware, tokenizer, frozen=frozen)
+    if folder:
+        proj.load_extra(folder, load_proj=s.load_proj)
+    if x.proj_pretrained:                      # an aligned map given apart wins over the folder's
+        load_linear(proj.proj, x.proj_pretrained)
     return proj
 
 
@@ -364,4 +382,6 @@ def _video_qformer(x: ProjectionInputs) -> nn.Module:
     out = VideoQFormerProjection(image, video, x.llm_dim, s.num_video_query_tokens, x.num_frames)
     if x.video_pretrained:
         out.load_video(x.video_pretrained)
+    if x.proj_pretrained:
+        load_linear(out.proj, x.proj_pretrained)
     return out

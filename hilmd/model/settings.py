@@ -67,10 +67,12 @@ class ProjectionSettings:
     type: ProjectionType = "linear"             # linear | qformer | video_qformer (Video-LLaMA)
     num_query_tokens: int = 32
     config: dict | None = None                  # kwargs of a random Blip2QFormerConfig (InstructBlipQFormerConfig)
-    pretrained: str | None = None               # qformer: converted Q-Former dir; linear: aligned projection
+    pretrained: str | None = None               # the Q-Former types: a converted Q-Former folder
     frozen: bool | None = None                  # Q-Former + query tokens frozen; null: iff pretrained (MiniGPT-4)
     instruction_aware: bool = False             # InstructBLIP: the Q-Former reads the prompt (its own tokenizer)
     load_proj: bool = True                      # qformer: start the linear map from the folder's (llama_proj)
+    proj_pretrained: str | None = None          # an aligned linear map to the LLM given apart (linear: stage 0's)
+    instruct_pretrained: str | None = None      # instruction_aware: InstructBLIP's converted Q-Former folder
     video_pretrained: str | None = None         # video_qformer: converted video Q-Former dir (Video-LLaMA)
     video_config: dict | None = None            # video_qformer: kwargs of its random Blip2QFormerConfig
     num_video_query_tokens: int = 32
