@@ -215,12 +215,11 @@ def test_every_frozen_module_is_in_eval_mode_in_training(base):
 
 def test_lora_at_paper_size_is_the_configured_rank_on_vicuna_7b():
     """Table training: LoRA's trainable weights at Vicuna-7B shapes (meta device, no weights)."""
+    from dataclasses import asdict
+
     import yaml
 
     from hilmd.model.llm import LanguageModel, build_causal_lm
-
-    from dataclasses import asdict
-
     from hilmd.model.settings import LLMSettings
 
     cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/hilmd.yaml").read_text())
