@@ -204,17 +204,29 @@ class HiLMDCLI(LightningCLI):
         trainer_cfg = self._get(self.config_init, "trainer", default={})
         if trainer_cfg.get("logger") in (None, True):
             kwargs.setdefault("logger", self._loggers())
-        from hilmd.predict import PredictionPictures, PredictionWriter
-
-        extra = {"predict": [PredictionWriter()], "test": [PredictionPictures()],
-                 "fit": [FinalCheckpoint()] + ([PredictionPictures()] if self._cfg().get("test_after_fit") else [])}
         trainer = super().instantiate_trainer(**kwargs)
-        trainer.callbacks.extend(extra.get(self.subcommand, []))
+        trainer.callbacks.extend(self._extra_callbacks())
         # Checkpoints live in the run directory (not under the first logger's folder).
         for cb in trainer.checkpoint_callbacks:
             if isinstance(cb, ModelCheckpoint) and cb.dirpath is None:
                 cb.dirpath = str(self.run_dir / "checkpoints")
         return trainer
+
+    def _extra_callbacks(self) -> list[Callback]:
+        """Evaluation files and metrics for validate / test (and fit's validations), pictures, the final
+        checkpoint, the prediction writer. Without a subcommand (``build_cli(run=False)``: the tuner,
+        ``load_run``) the evaluation files and metrics only."""
+        from hilmd.evaluation.callback import EvaluationWriter
+        from hilmd.predict import PredictionPictures, PredictionWriter
+
+        if self.subcommand == "predict":
+            return [PredictionWriter()]
+        out: list[Callback] = [EvaluationWriter()]
+        if self.subcommand is not None:
+            out.append(PredictionPictures())
+        if self.subcommand == "fit":
+            out.append(FinalCheckpoint())
+        return out
 
     def after_fit(self) -> None:
         if self._cfg().get("test_after_fit"):

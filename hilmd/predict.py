@@ -13,8 +13,8 @@ it). A clip is
 
 A folder that holds clips (sub-folders or video files) predicts each of them.
 
-:class:`PredictionPictures` is added by the CLI to every ``test``: at the end, pictures of a
-seeded sample of the split go to ``<run_dir>/test_pictures/`` and, when W&B is on, to the W&B run
+:class:`PredictionPictures` is added by the CLI to every ``fit`` and ``test``: after each validation and test, pictures of a
+seeded sample of the split go to ``<run_dir>/<stage>_pictures/`` and, when W&B is on, to the W&B run
 as images with boxes, with a table of the predictions.
 """
 
@@ -144,28 +144,37 @@ class PredictionWriter(Callback):
 
 
 class PredictionPictures(Callback):
-    """End of ``test``: pictures of ``n`` seeded predictions; to W&B as boxed images + a table."""
+    """End of every validation and test: pictures of ``n`` seeded predictions of the split into
+    ``<run_dir>/<stage>_pictures/``; to W&B as boxed images + a table of the predictions
+    (``<stage>/pictures``, ``<stage>/predictions``, at the trainer's global step)."""
 
     def __init__(self, n: int = 8, seed: int = 0):
         self.n, self.seed = n, seed
 
+    def on_validation_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        if not trainer.sanity_checking:
+            self._pictures(trainer, "val")
+
     def on_test_end(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        self._pictures(trainer, "test")
+
+    def _pictures(self, trainer: Trainer, stage: str) -> None:
         if not trainer.is_global_zero:
             return
         run_dir = Path(trainer.default_root_dir)
-        pred_file = run_dir / "test_predictions.json"
+        pred_file = run_dir / f"{stage}_predictions.json"
         dm = trainer.datamodule
-        if not pred_file.is_file() or dm is None or "test" not in getattr(dm, "datasets", {}):
+        if not pred_file.is_file() or dm is None or stage not in getattr(dm, "datasets", {}):
             return
         preds = json.loads(pred_file.read_text())
-        samples = {s["id"]: s for s in dm.datasets["test"].samples}
+        samples = {s["id"]: s for s in dm.datasets[stage].samples}
         anns = [{"id": i, "caption": s["caption"], "boxes": s.get("box"), "_sample": s} for i, s in samples.items()]
-        paths = save_prediction_grid(preds, anns, lambda a: load_hr_frame(a["_sample"]), run_dir / "test_pictures",
+        paths = save_prediction_grid(preds, anns, lambda a: load_hr_frame(a["_sample"]), run_dir / f"{stage}_pictures",
                                      n=self.n, seed=self.seed)
-        self._to_wandb(trainer, paths, preds, samples)
+        self._to_wandb(trainer, paths, samples, stage)
 
     @staticmethod
-    def _to_wandb(trainer: Trainer, paths: list[Path], preds: list[dict], samples: dict) -> None:
+    def _to_wandb(trainer: Trainer, paths: list[Path], samples: dict, stage: str = "test") -> None:
         from lightning.pytorch.loggers import WandbLogger
 
         loggers = [lg for lg in trainer.loggers if isinstance(lg, WandbLogger)]
@@ -189,4 +198,7 @@ class PredictionPictures(Callback):
             table.add_data(entry["id"], wandb.Image(str(paths[0].parent / entry["file"])), entry["caption"],
                            entry["caption_ref"], entry["boxes"], entry["boxes_ref"])
         for lg in loggers:
-            lg.experiment.log({"test/pictures": images, "test/predictions": table})
+            # WandbLogger steps its metrics by "trainer/global_step": the pictures of a validation
+            # line up with its scores
+            lg.experiment.log({f"{stage}/pictures": images, f"{stage}/predictions": table,
+                               "trainer/global_step": trainer.global_step})

@@ -34,24 +34,27 @@ def test_checkpoint_saves_reloads_and_generates_the_same(tmp_path, monkeypatch):
         calls.append((annotations, predictions))
         return {"bleu4": 1.0, "miou": 2.0, "n": len(predictions)}
 
-    import hilmd
+    import hilmd.evaluation.callback as callback
 
-    fake = type("M", (), {"compute_metrics": staticmethod(fake_metrics)})
-    monkeypatch.setitem(__import__("sys").modules, "hilmd.evaluation", fake)
-    monkeypatch.setattr(hilmd, "evaluation", fake, raising=False)
+    monkeypatch.setattr(callback, "compute_metrics", fake_metrics)
 
     model = tiny_model(seed=0, optim={"lr_mllm": 1e-2, "lr_spatial": 1e-2})
     batch = tiny_batch(model)
     trainer = L.Trainer(max_steps=2, default_root_dir=tmp_path, logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-                        accelerator="cpu")
+                        accelerator="cpu", callbacks=[callback.EvaluationWriter()])
     trainer.fit(model, _loader(batch), _loader(batch))
     assert len(calls) == 2 and all(len(c[1]) == 2 for c in calls)     # one validation per epoch
     metrics = json.loads((tmp_path / "val_metrics.json").read_text())
     assert metrics["miou"] == 2.0 and "size_bins" in metrics and "decoding" in metrics and "n_missing" in metrics
     preds = json.loads((tmp_path / "val_predictions.json").read_text())
     assert {p["id"] for p in preds} == {0, 1} and all(len(p["boxes"]) == 4 for p in preds)
-    assert trainer.callback_metrics["val/miou"] == 2.0
+    assert trainer.callback_metrics["val/bleu4"] == 1.0                           # compute_metrics' numbers
+    # ... but the IoU logged comes from the torchmetrics BoxIoU over the predictions written
+    from hilmd.evaluation.detection import detection_metrics
+
+    want = detection_metrics([a["boxes"] for a in calls[-1][0]], [p["boxes"] for p in preds])["miou"]
+    assert float(trainer.callback_metrics["val/miou"]) == pytest.approx(want, rel=1e-6)
 
     path = tmp_path / "model.ckpt"
     trainer.save_checkpoint(path)

@@ -33,8 +33,6 @@ only; ``load_state_dict`` is strict on exactly those keys.
 
 from __future__ import annotations
 
-import json
-import math
 import os
 from collections.abc import Mapping
 from dataclasses import asdict, fields, is_dataclass
@@ -389,11 +387,12 @@ class HiLMD(L.LightningModule):
         feats = [f.float() for f in feats] if feats is not None else None
         return self.detector(h.float(), feats, positions)
 
-    def forward(self, batch: dict) -> tuple[dict[str, torch.Tensor], dict | None]:
-        """One teacher-forced pass -> (named losses, detector outputs)."""
+    def forward(self, batch: dict, visual: tuple | None = None) -> tuple[dict[str, torch.Tensor], dict | None]:
+        """One teacher-forced pass -> (named losses, detector outputs). ``visual``: ``encode_visual(batch)``
+        when the caller has it already (evaluation encodes each clip once)."""
         input_ids, labels, attn = batch["input_ids"], batch["labels"], batch["attention_mask"]
         check_labels(labels, input_ids, self.text_processor.image_token_id)
-        z_v, scales = self.encode_visual(batch)
+        z_v, scales = visual if visual is not None else self.encode_visual(batch)
         emb = self.embed_with_visual(input_ids, z_v)
         out = self.llm(emb, attn)
         losses = {"loss_cap": Criterion.caption_loss(out.logits, labels)}
@@ -426,18 +425,26 @@ class HiLMD(L.LightningModule):
     # generation
     # =========================================================================================
     @torch.no_grad()
-    def generate(self, batch: dict) -> list[dict]:
-        """Greedy (by default) decoding -> [{"id", "image_id", "caption", "boxes"}], boxes in [0, 1]."""
+    def generate(self, batch: dict, visual: tuple | None = None) -> list[dict]:
+        """Greedy (by default) decoding -> [{"id", "image_id", "caption", "boxes"}], boxes in [0, 1].
+
+        ``visual``: ``encode_visual(batch)`` when the caller has it already. H (the detector's query)
+        is read from the decoding itself (see ``_hidden_from_decoding``); beam search reruns the
+        prompt and the chosen answer once more instead (``_hidden_after_generation``)."""
         g = self.settings["generation"]
         tp = self.text_processor
-        z_v, scales = self.encode_visual(batch)
+        z_v, scales = visual if visual is not None else self.encode_visual(batch)
         ids, attn = batch["gen_input_ids"], batch["gen_attention_mask"]
         emb = self.embed_with_visual(ids, z_v)
-        gen = self.llm.generate(
+        wants_h = self.detector is not None and self.detector.uses_query
+        from_decoding = wants_h and g.num_beams == 1
+        out = self.llm.generate(
             emb, attn, max_new_tokens=g.max_new_tokens, num_beams=g.num_beams, do_sample=g.do_sample,
             repetition_penalty=g.repetition_penalty, eos_token_id=tp.eos_token_id, pad_token_id=tp.pad_token_id,
             suppress_tokens=[tp.image_token_id], use_cache=True,
+            **(dict(output_hidden_states=True, return_dict_in_generate=True) if from_decoding else {}),
         )
+        gen = out.sequences if from_decoding else out
         b = ids.shape[0]
         lengths = []
         for row in gen.tolist():
@@ -445,7 +452,9 @@ class HiLMD(L.LightningModule):
         boxes = [None] * b
         if self.detector is not None:
             h = None
-            if self.detector.uses_query:
+            if from_decoding:
+                h = self._hidden_from_decoding(out, attn, lengths)
+            elif wants_h:
                 h = self._hidden_after_generation(emb, attn, gen, lengths)
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             boxes = self.detector.predict(det_out).clamp(0, 1).tolist()
@@ -460,8 +469,39 @@ class HiLMD(L.LightningModule):
                           "boxes": [float(v) for v in box] if box is not None else None})
         return preds
 
+    def _hidden_from_decoding(self, out, attn: torch.Tensor, lengths: list[int]) -> torch.Tensor:
+        """H at the detector's token, from the last-layer states greedy / sampled decoding computed.
+
+        ``out.hidden_states[0]`` holds the prompt's states (``prompt_end``: its last token, the
+        prompt being left-padded); ``out.hidden_states[k]`` (k >= 1) the state of generated token
+        k - 1, fed back to produce token k. The last generated column is never fed back (decoding
+        stops after it), so the rows whose answer ends there -- the eos of the longest answer(s), or
+        the last token where ``max_new_tokens`` cut -- have no state yet: one more step on the
+        decoding's KV cache computes it (one token per row instead of a second pass over prompt and
+        answer). Positions follow generation's own (the attention mask's cumulative sum), as the
+        teacher-forced pass does, so H is the state training reads, up to float round-off.
+        """
+        token = self.settings["detector"].token
+        prompt_last = out.hidden_states[0][-1][:, -1]
+        if token == "prompt_end" or max(lengths) == 0:
+            return prompt_last
+        gen = out.sequences
+        b, n_gen = gen.shape
+        mask = torch.cat([attn, attn.new_ones(b, n_gen)], dim=1)
+        position = mask.long().sum(dim=1, keepdim=True) - 1
+        last = self.llm.model(inputs_embeds=self.llm.embed(gen[:, -1:]), attention_mask=mask,
+                              position_ids=position, cache=out.cache, use_cache=True,
+                              output_hidden_states=True, return_dict=True).hidden_states[-1]
+        states = torch.cat([s[-1][:, -1:] for s in out.hidden_states[1:]] + [last], dim=1)  # B x n_gen x D
+        lengths_t = torch.tensor(lengths, device=states.device)
+        if token == "answer_mean":
+            answer = torch.arange(n_gen, device=states.device)[None] < lengths_t[:, None]
+            return _masked_mean(states, answer)
+        return states[torch.arange(b, device=states.device), lengths_t - 1]
+
     def _hidden_after_generation(self, emb, attn, gen, lengths) -> torch.Tensor:
-        """H at the detector's token after generation (same place as in training)."""
+        """H at the detector's token after generation (same place as in training): prompt and answer
+        once more through the LLM (beam search, whose decoding states belong to other beams)."""
         tp_len = emb.shape[1]
         if self.settings["detector"].token == "prompt_end" or max(lengths) == 0:
             full, mask = emb, attn
@@ -483,7 +523,7 @@ class HiLMD(L.LightningModule):
         return hidden[torch.arange(len(pos), device=pos.device), pos]
 
     # =========================================================================================
-    # Lightning hooks
+    # Lightning hooks (evaluation files and metrics: hilmd.evaluation.callback.EvaluationWriter)
     # =========================================================================================
     def training_step(self, batch, batch_idx):
         losses, _ = self(batch)
@@ -492,114 +532,38 @@ class HiLMD(L.LightningModule):
         self.log("train/loss", losses["loss"].detach(), prog_bar=True, batch_size=batch["video"].shape[0])
         return losses["loss"]
 
-    def _eval_step(self, stage: str, batch) -> None:
-        losses, _ = self(batch)
+    def eval_outputs(self, batch) -> tuple[dict[str, torch.Tensor], list[dict]]:
+        """The teacher-forced losses and the generated predictions of one batch, the clip encoded once."""
+        visual = self.encode_visual(batch)
+        losses, _ = self(batch, visual)
+        return losses, self.generate(batch, visual)
+
+    def _eval_step(self, stage: str, batch) -> dict:
+        losses, preds = self.eval_outputs(batch)
         self.log(f"{stage}/loss", losses["loss"], sync_dist=True, batch_size=batch["video"].shape[0])
-        self._eval_preds.extend(self.generate(batch))
-        for i in range(batch["video"].shape[0]):
-            ann = {"id": batch["id"][i], "image_id": batch["image_id"][i], "caption": batch["caption"][i]}
-            if bool(batch["has_box"][i]):
-                ann["boxes"] = [float(v) for v in batch["box"][i].tolist()]
-            self._eval_anns.append(ann)
+        return {"loss": losses["loss"], "predictions": preds}
 
     def validation_step(self, batch, batch_idx):
-        self._eval_step("val", batch)
+        return self._eval_step("val", batch)
 
     def test_step(self, batch, batch_idx):
-        self._eval_step("test", batch)
+        return self._eval_step("test", batch)
 
     def predict_step(self, batch, batch_idx, dataloader_idx=0):
         return self.generate(batch)
 
-    def on_validation_epoch_start(self):
-        self._eval_preds, self._eval_anns = [], []
-
-    on_test_epoch_start = on_validation_epoch_start
-
-    def on_validation_epoch_end(self):
-        self._finish_eval("val")
-
-    def on_test_epoch_end(self):
-        self._finish_eval("test")
-
-    def _finish_eval(self, stage: str) -> None:
-        if self.trainer.sanity_checking:
-            self._eval_preds, self._eval_anns = [], []
-            return
-        preds, anns = self._eval_preds, self._eval_anns
-        dist = torch.distributed.is_available() and torch.distributed.is_initialized()
-        if dist and torch.distributed.get_world_size() > 1:
-            gathered: list = [None] * torch.distributed.get_world_size()
-            torch.distributed.all_gather_object(gathered, (preds, anns))
-            seen, preds, anns = set(), [], []
-            for p_list, a_list in gathered:       # DistributedSampler pads with repeats: keep one per id
-                for p, a in zip(p_list, a_list):
-                    if p["id"] not in seen:
-                        seen.add(p["id"])
-                        preds.append(p)
-                        anns.append(a)
-        metrics = [None]
-        if self.trainer.is_global_zero:
-            metrics[0] = self._compute_and_write(stage, preds, anns)
-        if dist and torch.distributed.get_world_size() > 1:
-            torch.distributed.broadcast_object_list(metrics, src=0)
-        for k, v in (metrics[0] or {}).items():
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)):
-                self.log(f"{stage}/{k}", float(v), sync_dist=False)
-        self._eval_preds, self._eval_anns = [], []
-
-    def _compute_and_write(self, stage: str, preds: list[dict], anns: list[dict]) -> dict:
-        from hilmd.evaluation import compute_metrics
-
-        ev = self.settings["evaluation"]
-        size_bins = tuple(float(v) for v in ev.size_bins)
-        n_missing = sum(1 for p, a in zip(preds, anns) if "boxes" in a and p["boxes"] is None)
-        scored = [p if p["boxes"] is not None else {**p, "boxes": [0.0, 0.0, 0.0, 0.0]} for p in preds]
-        metrics = dict(compute_metrics(anns, scored, metrics=ev.metrics, size_bins=size_bins))
-        g = self.settings["generation"]
-        metrics.setdefault("n_missing", n_missing)
-        metrics["n_no_box"] = n_missing  # predictions without a parsable box, scored as IoU 0
-        metrics["size_bins"] = list(size_bins)
-        metrics["decoding"] = {"num_beams": g.num_beams, "do_sample": g.do_sample,
-                               "max_new_tokens": g.max_new_tokens, "repetition_penalty": g.repetition_penalty}
-        root = self.trainer.default_root_dir
-        os.makedirs(root, exist_ok=True)
-        with open(os.path.join(root, f"{stage}_predictions.json"), "w") as f:
-            json.dump(preds, f, indent=1)
-        with open(os.path.join(root, f"{stage}_metrics.json"), "w") as f:
-            json.dump(metrics, f, indent=1)
-        return metrics
+    def evaluation_record(self) -> dict:
+        """What ``EvaluationWriter`` scores with and records beside the metrics."""
+        ev, g = self.settings["evaluation"], self.settings["generation"]
+        return {"metrics": ev.metrics, "size_bins": tuple(float(v) for v in ev.size_bins),
+                "decoding": {"num_beams": g.num_beams, "do_sample": g.do_sample,
+                             "max_new_tokens": g.max_new_tokens, "repetition_penalty": g.repetition_penalty}}
 
     # =========================================================================================
-    # optimisation: AdamW, two learning rates, cosine with optional warmup
+    # optimisation: AdamW, two learning rates, cosine with optional warmup (hilmd.model.optim)
     # =========================================================================================
     def configure_optimizers(self):
-        o = self.settings["optim"]
-        lrs = {"mllm": o.lr_mllm, "spatial": o.lr_spatial}
-        param_groups = []
-        for group, params in self.trainable_parameter_groups().items():
-            decay = [p for n, p in params if p.ndim >= 2]
-            no_decay = [p for n, p in params if p.ndim < 2]     # biases, norms, alpha, scale embeddings
-            for ps, wd, suffix in ((decay, o.weight_decay, ""), (no_decay, 0.0, "_no_decay")):
-                if ps:
-                    param_groups.append({"params": ps, "lr": lrs[group], "weight_decay": wd, "name": group + suffix})
-        if not param_groups:
-            raise ValueError("nothing to train: every parameter is frozen")
-        optimizer = torch.optim.AdamW(param_groups, betas=tuple(o.betas))
-        if o.scheduler == "constant" and o.warmup_steps == 0:
-            return optimizer
-        if o.scheduler not in ("cosine", "constant"):
-            raise ValueError(f"optim.scheduler must be cosine | constant, got {o.scheduler!r}")
-        total = o.max_steps or int(self.trainer.estimated_stepping_batches)
-        warm, floor, cosine = o.warmup_steps, o.min_lr_ratio, o.scheduler == "cosine"
+        from .optim import configure
 
-        def factor(step: int) -> float:
-            if warm and step < warm:
-                return (step + 1) / warm
-            if not cosine:
-                return 1.0
-            t = min(max(step - warm, 0) / max(total - warm, 1), 1.0)
-            return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t))
-
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        return configure(self.trainable_parameter_groups(), self.settings["optim"],
+                         lambda: self.trainer.estimated_stepping_batches)
