@@ -120,3 +120,34 @@ def test_trainer_configs_instantiate(name):
         assert trainer.strategy._ddp_kwargs.get("find_unused_parameters") is False
     if name == "fsdp":
         assert trainer.strategy.kwargs.get("use_orig_params") is True
+
+
+EVAL_RUNNER = Path(__file__).with_name("scaleout_eval_run.py")
+
+
+@pytest.mark.slow
+def test_ddp_evaluation_equals_one_process(tmp_path):
+    """Validation of 5 clips on 2 processes (DistributedSampler pads rank 1 with a repeat of clip 0):
+    the callback's files and the torchmetrics IoU logged on both ranks equal one process's."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    procs = [subprocess.Popen([sys.executable, str(EVAL_RUNNER), "--out", str(d), "--devices", str(n)],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for d, n in ((one, 1), (two, 2))]
+    for p in procs:
+        finish(p)
+    ranks = [json.loads((two / f"rank{r}_logged.json").read_text()) for r in (0, 1)]
+    assert sorted(ranks[0]["ids"] + ranks[1]["ids"]) == [0, 0, 1, 2, 3, 4]    # the padded repeat happened
+    single = json.loads((one / "rank0_logged.json").read_text())["logged"]
+    m1, m2 = (json.loads((d / "val_metrics.json").read_text()) for d in (one, two))
+    p1, p2 = (json.loads((d / "val_predictions.json").read_text()) for d in (one, two))
+    assert sorted(p["id"] for p in p2) == [0, 1, 2, 3, 4]                       # one row per clip
+    assert {p["id"]: p["caption"] for p in p1} == {p["id"]: p["caption"] for p in p2}
+    assert m2["n"] == 5
+    for key in ("miou", "iou_s", "iou_m", "iou_l", "bleu4", "cider"):
+        if m1.get(key) is None:
+            assert m2.get(key) is None and f"val/{key}" not in ranks[0]["logged"]
+            continue
+        assert m2[key] == pytest.approx(m1[key], rel=1e-5, abs=1e-6), key
+        for r in ranks:      # the same number on both ranks, from the synced metric / the broadcast
+            assert r["logged"][f"val/{key}"] == pytest.approx(single[f"val/{key}"], rel=1e-5, abs=1e-5), key
+            assert r["logged"][f"val/{key}"] == pytest.approx(m2[key], rel=1e-5, abs=1e-5), key
