@@ -34,7 +34,7 @@ from hilmd.env import project_root, setup_environment
 setup_environment()
 
 from lightning.pytorch import Callback, LightningModule, Trainer  # noqa: E402
-from lightning.pytorch.callbacks import ModelCheckpoint  # noqa: E402
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint  # noqa: E402
 from lightning.pytorch.cli import LightningCLI, SaveConfigCallback  # noqa: E402
 from lightning.pytorch.loggers import CSVLogger, WandbLogger  # noqa: E402
 
@@ -108,10 +108,9 @@ class RunRecord(SaveConfigCallback):
             logger.log_hyperparams(hparams)
             if isinstance(logger, WandbLogger):
                 experiment = logger.experiment
-                experiment.config.update(
-                    {"resolved_config": self.parser.dump(self.config, format="json")},
-                    allow_val_change=True,
-                )
+                resolved = self.parser.dump(self.config, format="json")
+                experiment.config.update({"resolved_config": resolved, **wandb_config(json.loads(resolved))},
+                                         allow_val_change=True)
                 experiment.save(str(config_path), base_path=str(run_dir), policy="now")
                 experiment.save(str(run_dir / "run_info.json"), base_path=str(run_dir), policy="now")
 
@@ -130,6 +129,9 @@ class HiLMDCLI(LightningCLI):
         kwargs.setdefault("seed_everything_default", 0)
         kwargs.setdefault("subclass_mode_model", True)
         kwargs.setdefault("subclass_mode_data", True)
+        # no --optimizer / --lr_scheduler: they would silently replace HiLMD's configure_optimizers
+        # (the paper's AdamW with two learning rates and its cosine schedule)
+        kwargs.setdefault("auto_configure_optimizers", False)
         super().__init__(*args, **kwargs)
 
     def add_arguments_to_parser(self, parser) -> None:
@@ -200,12 +202,19 @@ class HiLMDCLI(LightningCLI):
             )
         return loggers
 
+    def instantiate_classes(self) -> None:
+        super().instantiate_classes()
+        size_torch_threads(getattr(self.datamodule, "num_workers", 0))
+
     def instantiate_trainer(self, **kwargs) -> Trainer:
         trainer_cfg = self._get(self.config_init, "trainer", default={})
         if trainer_cfg.get("logger") in (None, True):
             kwargs.setdefault("logger", self._loggers())
         trainer = super().instantiate_trainer(**kwargs)
         trainer.callbacks.extend(self._extra_callbacks())
+        if self.subcommand == "fit" and trainer.loggers:
+            trainer.callbacks.append(LearningRateMonitor(logging_interval="step"))  # lr/mllm, lr/spatial, ...
+        honest_summary(trainer)
         # Checkpoints live in the run directory (not under the first logger's folder).
         for cb in trainer.checkpoint_callbacks:
             if isinstance(cb, ModelCheckpoint) and cb.dirpath is None:
@@ -231,6 +240,57 @@ class HiLMDCLI(LightningCLI):
     def after_fit(self) -> None:
         if self._cfg().get("test_after_fit"):
             self.trainer.test(self.model, datamodule=self.datamodule)
+
+
+def size_torch_threads(num_workers: int) -> int:
+    """Torch threads of the main process = the cores the data loader's workers leave (each worker
+    runs one torch thread, which is DataLoader's own setting, and one OpenCV thread). One worker and
+    two torch threads on 2 cores oversubscribe them (measured: the loader took 40 ms a clip instead of
+    11). ``$OMP_NUM_THREADS`` set by the user wins."""
+    import torch
+
+    if os.environ.get("OMP_NUM_THREADS"):
+        return torch.get_num_threads()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    threads = min(torch.get_num_threads(), max(1, cores - int(num_workers or 0)))
+    torch.set_num_threads(threads)
+    return threads
+
+
+def honest_summary(trainer: Trainer) -> None:
+    """Lightning's ModelSummary (FLOPs column of zeros) -> hilmd.summary.PartsSummary, same depth."""
+    from lightning.pytorch.callbacks import ModelSummary
+
+    from hilmd.summary import PartsSummary
+
+    for k, cb in enumerate(trainer.callbacks):
+        if isinstance(cb, ModelSummary) and not isinstance(cb, PartsSummary):
+            trainer.callbacks[k] = PartsSummary(max_depth=cb._max_depth)
+
+
+def wandb_config(config: dict) -> dict:
+    """The data and trainer settings (and the seed) as flat W&B config keys: ``data.batch_size``,
+    ``data.class_path``, ``trainer.max_steps``, ... (the model's come with its hyperparameters)."""
+    out: dict = {}
+
+    def flat(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            if set(value) <= {"class_path", "init_args", "dict_kwargs"} and "class_path" in value:
+                out[f"{prefix}.class_path"] = value["class_path"]
+                value = {**(value.get("init_args") or {}), **(value.get("dict_kwargs") or {})}
+            for k, v in value.items():
+                flat(f"{prefix}.{k}", v)
+        elif value is None or isinstance(value, (bool, int, float, str)):
+            out[prefix] = value
+        else:
+            out[prefix] = json.dumps(value, default=str)
+
+    for key in ("data", "trainer"):
+        if isinstance(config.get(key), dict):
+            flat(key, config[key])
+    if "seed_everything" in config:
+        out["seed_everything"] = config["seed_everything"]
+    return out
 
 
 def _differences(saved: dict, given: dict, prefix: str = "") -> list[str]:

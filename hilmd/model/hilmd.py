@@ -34,6 +34,7 @@ only; ``load_state_dict`` is strict on exactly those keys.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, fields, is_dataclass
 
@@ -525,6 +526,13 @@ class HiLMD(L.LightningModule):
     # =========================================================================================
     # Lightning hooks (evaluation files and metrics: hilmd.evaluation.callback.EvaluationWriter)
     # =========================================================================================
+    def setup(self, stage: str) -> None:
+        # Frozen parts in eval mode from the start: Lightning's model summary (on_fit_start) runs
+        # before the fit loop calls train(), and a freshly built module is all in train mode. (So
+        # Lightning's "modules in eval mode at the start of training" warning is expected here.)
+        warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode at the start of training")
+        self.train(self.training)
+
     def training_step(self, batch, batch_idx):
         losses, _ = self(batch)
         self.log_dict({f"train/{k}": v.detach() for k, v in losses.items() if k != "loss"}, prog_bar=False,
