@@ -10,8 +10,15 @@ What this CLI adds to Lightning's:
   (``run_info.json``: git commit, package versions, seed, parameter counts) are written there, never
   into a folder shared between runs;
 * loggers: a CSV logger and a W&B logger (offline by default, ``--wandb.mode``), both inside the run
-  directory; the resolved config is logged to the W&B run; trainable / frozen parameter counts are
-  logged with the hyperparameters;
+  directory; the resolved config is logged to the W&B run (and its data / trainer settings as flat
+  keys, ``data.batch_size``, ``trainer.max_steps``); trainable / frozen parameter counts are logged
+  with the hyperparameters; ``fit`` logs the learning rate of each parameter group (``lr/mllm``,
+  ``lr/spatial``, ...);
+* evaluation: ``hilmd.evaluation.callback.EvaluationWriter`` (files and metrics of every validation
+  and test) and ``hilmd.predict.PredictionPictures`` (pictures, to W&B too);
+* the model summary without Lightning's FLOPs column of zeros, with the trainable / frozen
+  parameters of each part (``hilmd.summary``); no ``--optimizer`` / ``--lr_scheduler`` (HiLMD's own
+  AdamW and schedule are the paper's); torch threads = the cores the loader's workers leave;
 * ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
   start per sweep cell);
 * with ``--ckpt_path``, the command line's model settings win over the checkpoint's saved
