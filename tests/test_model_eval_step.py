@@ -82,20 +82,23 @@ def test_h_from_decoding_is_the_state_training_reads():
     batch = tiny_batch(model)
     _set_eos(model, batch, 2, 6)
     tp, g = model.text_processor, model.settings["generation"]
+    captured = []
+    run = model._run_detector
+    model._run_detector = lambda h, *args: captured.append(h) or run(h, *args)
     with torch.no_grad():
+        model.generate(batch)
+        (h,) = captured
         z_v, _ = model.encode_visual(batch)
         attn = batch["gen_attention_mask"]
         emb = model.embed_with_visual(batch["gen_input_ids"], z_v)
-        out = model.llm.generate(emb, attn, max_new_tokens=g.max_new_tokens, eos_token_id=tp.eos_token_id,
-                                 pad_token_id=tp.pad_token_id, suppress_tokens=[tp.image_token_id], use_cache=True,
-                                 output_hidden_states=True, return_dict_in_generate=True)
-        rows = out.sequences.tolist()
+        gen = model.llm.generate(emb, attn, max_new_tokens=g.max_new_tokens, eos_token_id=tp.eos_token_id,
+                                 pad_token_id=tp.pad_token_id, suppress_tokens=[tp.image_token_id], use_cache=True)
+        rows = gen.tolist()
         lengths = [r.index(tp.eos_token_id) + 1 if tp.eos_token_id in r else len(r) for r in rows]
-        h = model._hidden_from_decoding(out, attn, lengths)
         for i, n in enumerate(lengths):
             # the row alone, unpadded, through the LLM as training runs it (position ids from the mask)
             keep = attn[i].bool()
-            seq = torch.cat([emb[i, keep], model.llm.embed(out.sequences[i, :n])], dim=0)[None]
+            seq = torch.cat([emb[i, keep], model.llm.embed(gen[i, :n])], dim=0)[None]
             ref = model.llm(seq, torch.ones(seq.shape[:2], dtype=torch.long)).hidden_states[-1][0, -1]
             assert torch.allclose(h[i], ref, atol=1e-5), (i, n, (h[i] - ref).abs().max())
     assert lengths[0] == 3 and rows[0][2] == tp.eos_token_id

@@ -444,12 +444,23 @@ class HiLMD(L.LightningModule):
         emb = self.embed_with_visual(ids, z_v)
         wants_h = self.detector is not None and self.detector.uses_query
         from_decoding = wants_h and g.num_beams == 1
-        out = self.llm.generate(
-            emb, attn, max_new_tokens=g.max_new_tokens, num_beams=g.num_beams, do_sample=g.do_sample,
-            repetition_penalty=g.repetition_penalty, eos_token_id=tp.eos_token_id, pad_token_id=tp.pad_token_id,
-            suppress_tokens=[tp.image_token_id], use_cache=True,
-            **(dict(output_hidden_states=True, return_dict_in_generate=True) if from_decoding else {}),
-        )
+        states: list[torch.Tensor] = []
+        if from_decoding:
+            # the last-layer state of every token decoding feeds the LLM is the input of its output
+            # head (the prompt's last one at the first step); generate(output_hidden_states=True)
+            # would keep every layer's and doubled the decoding time here (tiny scale, CPU)
+            head = self.llm.model.get_output_embeddings()
+            hook = head.register_forward_pre_hook(lambda _mod, args: states.append(args[0][:, -1]))
+        try:
+            out = self.llm.generate(
+                emb, attn, max_new_tokens=g.max_new_tokens, num_beams=g.num_beams, do_sample=g.do_sample,
+                repetition_penalty=g.repetition_penalty, eos_token_id=tp.eos_token_id,
+                pad_token_id=tp.pad_token_id, suppress_tokens=[tp.image_token_id], use_cache=True,
+                return_dict_in_generate=from_decoding,
+            )
+        finally:
+            if from_decoding:
+                hook.remove()
         gen = out.sequences if from_decoding else out
         b = ids.shape[0]
         lengths = []
@@ -459,7 +470,7 @@ class HiLMD(L.LightningModule):
         if self.detector is not None:
             h = None
             if from_decoding:
-                h = self._hidden_from_decoding(out, attn, lengths)
+                h = self._hidden_from_decoding(out, states, attn, lengths)
             elif wants_h:
                 h = self._hidden_after_generation(emb, attn, gen, lengths)
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
@@ -475,35 +486,37 @@ class HiLMD(L.LightningModule):
                           "boxes": [float(v) for v in box] if box is not None else None})
         return preds
 
-    def _hidden_from_decoding(self, out, attn: torch.Tensor, lengths: list[int]) -> torch.Tensor:
+    def _hidden_from_decoding(self, out, states: list[torch.Tensor], attn: torch.Tensor,
+                              lengths: list[int]) -> torch.Tensor:
         """H at the detector's token, from the last-layer states greedy / sampled decoding computed.
 
-        ``out.hidden_states[0]`` holds the prompt's states (``prompt_end``: its last token, the
-        prompt being left-padded); ``out.hidden_states[k]`` (k >= 1) the state of generated token
-        k - 1, fed back to produce token k. The last generated column is never fed back (decoding
-        stops after it), so the rows whose answer ends there -- the eos of the longest answer(s), or
-        the last token where ``max_new_tokens`` cut -- have no state yet: one more step on the
-        decoding's KV cache computes it (one token per row instead of a second pass over prompt and
-        answer). Positions follow generation's own (the attention mask's cumulative sum), as the
-        teacher-forced pass does, so H is the state training reads, up to float round-off.
+        ``states[0]`` is the prompt's last state (``prompt_end``; the prompt is left-padded),
+        ``states[k]`` (k >= 1) the state of generated token k - 1, fed back to produce token k (both
+        B x D). The last generated column is never fed back (decoding stops after it), so the rows
+        whose answer ends there -- the eos of the longest answer(s), or the last token where
+        ``max_new_tokens`` cut -- have no state yet: one more one-token step on the decoding's KV
+        cache computes it (instead of a second pass over prompt and answer). Positions follow
+        generation's own (the attention mask's cumulative sum), as the teacher-forced pass does, so H
+        is the state training reads, up to float round-off.
         """
         token = self.settings["detector"].token
-        prompt_last = out.hidden_states[0][-1][:, -1]
-        if token == "prompt_end" or max(lengths) == 0:
-            return prompt_last
         gen = out.sequences
         b, n_gen = gen.shape
+        if len(states) != n_gen:
+            raise RuntimeError(f"decoding produced {n_gen} tokens but its output head ran {len(states)} times")
+        if token == "prompt_end" or max(lengths) == 0:
+            return states[0]
         mask = torch.cat([attn, attn.new_ones(b, n_gen)], dim=1)
         position = mask.long().sum(dim=1, keepdim=True) - 1
         last = self.llm.model(inputs_embeds=self.llm.embed(gen[:, -1:]), attention_mask=mask,
                               position_ids=position, cache=out.cache, use_cache=True,
-                              output_hidden_states=True, return_dict=True).hidden_states[-1]
-        states = torch.cat([s[-1][:, -1:] for s in out.hidden_states[1:]] + [last], dim=1)  # B x n_gen x D
-        lengths_t = torch.tensor(lengths, device=states.device)
+                              output_hidden_states=True, return_dict=True).hidden_states[-1][:, -1]
+        answer_states = torch.stack(states[1:] + [last], dim=1)  # B x n_gen x D
+        lengths_t = torch.tensor(lengths, device=answer_states.device)
         if token == "answer_mean":
-            answer = torch.arange(n_gen, device=states.device)[None] < lengths_t[:, None]
-            return _masked_mean(states, answer)
-        return states[torch.arange(b, device=states.device), lengths_t - 1]
+            answer = torch.arange(n_gen, device=answer_states.device)[None] < lengths_t[:, None]
+            return _masked_mean(answer_states, answer)
+        return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 1]
 
     def _hidden_after_generation(self, emb, attn, gen, lengths) -> torch.Tensor:
         """H at the detector's token after generation (same place as in training): prompt and answer
