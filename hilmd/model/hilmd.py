@@ -19,9 +19,10 @@ final token (its eos). In training (teacher forcing) that is the eos of the refe
 inference it is the state of the generated answer's eos (or its last token when ``max_new_tokens``
 cut it) over the prompt + generated answer, read from the decoding's own hidden states (one more
 one-token step on its KV cache for the answers that end in the last decoded column, whose token
-decoding never feeds back; beam search runs prompt + answer through the LLM once more instead). H thus has read the whole multimodal context *and* the description that names the
-risk object, in training and inference alike. ``prompt_end`` takes the last prompt token instead
-(it does not depend on the answer, so training and inference see exactly the same H).
+decoding never feeds back; beam search runs prompt + answer through the LLM once more instead).
+H thus has read the whole multimodal context *and* the description that names the risk object,
+in training and inference alike. ``prompt_end`` takes the last prompt token instead (it does not
+depend on the answer, so training and inference see exactly the same H).
 ``answer_mean`` (not in the paper) averages the last-layer hidden states over the answer's tokens
 (eos included): a small LM's state at its eos says little about the words before it, while the
 mean keeps the words that name the risk object (kind, colour, place).
