@@ -148,3 +148,26 @@ def test_smoke_fit_logs_what_users_expect(tmp_path, monkeypatch):
     pictures = [d for d in wb.logged if "val/pictures" in d]
     assert [d["trainer/global_step"] for d in pictures] == [2, 4]             # at each validation's step
     assert type(pictures[0]["val/predictions"]).__name__ == "Table" and len(pictures[0]["val/pictures"]) >= 1
+
+
+def test_frozen_parts_stay_in_eval_mode_while_training(tmp_path):
+    """Lightning 2.6 never calls train() on the module during fit (it keeps and restores each module's
+    mode), so HiLMD.train's "frozen parts in eval" has to be applied by its setup hook."""
+    import lightning as L
+    from model_helpers import tiny_batch
+    from torch.utils.data import DataLoader
+
+    model = tiny_model()
+    batch = tiny_batch(model)
+    seen = []
+
+    class Probe(L.Callback):
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+            seen.append((pl_module.vision.vit.training, pl_module.llm.model.training,
+                         pl_module.vision.st_adapters.training, pl_module.spatial_encoder.training))
+
+    trainer = L.Trainer(max_steps=2, default_root_dir=tmp_path, logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, accelerator="cpu",
+                        callbacks=[Probe()])
+    trainer.fit(model, DataLoader([batch], batch_size=None))
+    assert seen == [(False, False, True, True)] * 2

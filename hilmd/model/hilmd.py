@@ -546,9 +546,10 @@ class HiLMD(L.LightningModule):
     # Lightning hooks (evaluation files and metrics: hilmd.evaluation.callback.EvaluationWriter)
     # =========================================================================================
     def setup(self, stage: str) -> None:
-        # Frozen parts in eval mode from the start: Lightning's model summary (on_fit_start) runs
-        # before the fit loop calls train(), and a freshly built module is all in train mode. (So
-        # Lightning's "modules in eval mode at the start of training" warning is expected here.)
+        # Frozen parts in eval mode from the start. Lightning (2.6) never calls train() on the module
+        # during fit -- it keeps each submodule's mode and restores it after validation -- so a freshly
+        # built module would train (and print its summary) with the frozen ViT / LLM in train mode.
+        # (Lightning's "modules in eval mode at the start of training" warning is expected here.)
         warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode at the start of training")
         self.train(self.training)
 
