@@ -143,6 +143,7 @@ def test_smoke_fit_logs_what_users_expect(tmp_path, monkeypatch):
     (wb,) = fake.runs
     assert wb.config["data.batch_size"] == 4 and wb.config["trainer.max_steps"] == 4
     assert wb.config["data.class_path"] == "hilmd.data.DramaRolispDataModule" and "resolved_config" in wb.config
+    assert wb.config["vision"]["num_frames"] == 5 and wb.config["optim"]["warmup_steps"] == 2   # the model's
     keys = {k for d in wb.logged for k in d}
     assert {"lr/mllm", "lr/spatial", "train/loss", "val/miou", "val/bleu4"} <= keys
     pictures = [d for d in wb.logged if "val/pictures" in d]
