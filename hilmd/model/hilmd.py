@@ -39,7 +39,6 @@ only; ``load_state_dict`` is strict on exactly those keys.
 
 from __future__ import annotations
 
-import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, fields, is_dataclass, replace
