@@ -1,0 +1,113 @@
+# Planted faults for `make mutants` (mutants/run.py). Each: an exact snippet of `file` (it must occur
+# exactly once, or the runner reports an ERROR: re-point the mutant), its replacement, and the test
+# files that should kill it (run first; with --targeted, the only ones run). Every one must be killed.
+
+- id: video-frames-reversed
+  why: the loader returns the clip's frames in reverse time order
+  file: hilmd/data/frames.py
+  original: "v = to_tensor([resize(cache[i], self.video_size) for i in vi])"
+  replacement: "v = to_tensor([resize(cache[i], self.video_size) for i in vi[::-1]])"
+  tests: [tests/test_data_frame_order.py]
+
+- id: hr-frame-wrong-index
+  why: "hr_frame: last takes the frame before the last"
+  file: hilmd/data/frames.py
+  original: |-
+    if hr_frame == "last":
+            return [n - 1]
+  replacement: |-
+    if hr_frame == "last":
+            return [n - 2]
+  tests: [tests/test_data_frame_order.py]
+
+- id: caption-loss-unshifted
+  why: L_cap compares position t's logits with token t (no shift)
+  file: hilmd/model/loss.py
+  original: "logits[:, :-1].flatten(0, 1).float(), labels[:, 1:].flatten()"
+  replacement: "logits.flatten(0, 1).float(), labels.flatten()"
+  tests: [tests/test_model_alignment.py]
+
+- id: caption-loss-shifted-by-two
+  why: L_cap compares position t's logits with token t+2
+  file: hilmd/model/loss.py
+  original: "logits[:, :-1].flatten(0, 1).float(), labels[:, 1:].flatten()"
+  replacement: "logits[:, :-2].flatten(0, 1).float(), labels[:, 2:].flatten()"
+  tests: [tests/test_model_alignment.py]
+
+- id: label-mask-skips-first-answer-token
+  why: the label mask starts one token late (the answer's first token is not supervised)
+  file: hilmd/text.py
+  original: "labels=[IGNORE_INDEX] * len(p_ids) + a_ids"
+  replacement: "labels=[IGNORE_INDEX] * (len(p_ids) + 1) + a_ids[1:]"
+  tests: [tests/test_model_alignment.py]
+
+- id: label-mask-takes-last-prompt-token
+  why: the label mask starts one token early (the prompt's last token is supervised)
+  file: hilmd/text.py
+  original: "labels=[IGNORE_INDEX] * len(p_ids) + a_ids"
+  replacement: "labels=[IGNORE_INDEX] * (len(p_ids) - 1) + p_ids[-1:] + a_ids"
+  tests: [tests/test_model_alignment.py]
+
+- id: alpha-gradient-detached
+  why: the P-Adapter's gate alpha gets no gradient
+  file: hilmd/model/p_adapter.py
+  original: "return v + self.alpha * out"
+  replacement: "return v + self.alpha.detach() * out"
+  tests: [tests/test_model_training.py, tests/test_golden_curve.py]
+
+- id: st-adapter-conv-over-space
+  why: the ST-Adapter's depth-wise convolution runs over the patch rows instead of time
+  file: hilmd/model/st_adapter.py
+  original: "kernel_size=(kernel_t, 1, 1), padding=(kernel_t // 2, 0, 0)"
+  replacement: "kernel_size=(1, kernel_t, 1), padding=(0, kernel_t // 2, 0)"
+  tests: [tests/test_model_units.py]
+
+- id: p-adapter-keys-from-v
+  why: the P-Adapter's keys are the frame tokens V instead of the HRS tokens I (a shape error at once)
+  file: hilmd/model/p_adapter.py
+  original: "out, _ = self.attn(q, kv, kv, need_weights=False)"
+  replacement: "out, _ = self.attn(q, q, kv, need_weights=False)"
+  tests: [tests/test_model_p_adapter.py]
+
+- id: answer-end-h-off-by-one-in-training
+  why: "detector.token: answer_end reads H one token before the answer's eos in the teacher-forced pass"
+  file: hilmd/model/hilmd.py
+  original: "pos = torch.where(supervised, idx, -1).max(dim=1).values"
+  replacement: "pos = torch.where(supervised, idx, -1).max(dim=1).values - 1"
+  tests: [tests/test_model_alignment.py]
+
+- id: answer-end-h-off-by-one-after-generation
+  why: "detector.token: answer_end reads H one token before the generated answer's end"
+  file: hilmd/model/hilmd.py
+  original: "pos = torch.tensor([tp_len + n - 1 for n in lengths], device=emb.device)"
+  replacement: "pos = torch.tensor([tp_len + n - 2 for n in lengths], device=emb.device)"
+  tests: [tests/test_model_alignment.py]
+
+- id: boxes-cxcywh
+  why: the query-aware detector returns (cx, cy, w, h) where (x1, y1, x2, y2) is expected
+  file: hilmd/model/detector.py
+  original: "boxes = cxcywh_to_xyxy(torch.sigmoid(raw))"
+  replacement: "boxes = torch.sigmoid(raw)"
+  tests: [tests/test_model_units.py, tests/test_model_detector_options.py]
+
+# Re-point after h-eval's merge: the gather moves from HiLMD._finish_eval to hilmd/evaluation/callback.py.
+- id: eval-gather-keeps-duplicates
+  why: the evaluation gather keeps DistributedSampler's padded repeats across ranks
+  file: hilmd/model/hilmd.py
+  original: "if p[\"id\"] not in seen:"
+  replacement: "if True:"
+  tests: [tests/test_scaleout_ddp_datamodule.py]
+
+- id: ddp-gradient-summed
+  why: the loss is scaled by the world size, so DDP's averaged gradient becomes the ranks' sum
+  file: hilmd/model/hilmd.py
+  original: "        return losses[\"loss\"]\n"
+  replacement: "        return losses[\"loss\"] * self.trainer.world_size\n"
+  tests: [tests/test_scaleout_ddp_datamodule.py]
+
+- id: size-bins-swapped
+  why: the small / medium area thresholds are read in the wrong order
+  file: hilmd/evaluation/detection.py
+  original: "small, medium = size_bins\n    return"
+  replacement: "medium, small = size_bins\n    return"
+  tests: [tests/test_eval_detection.py]
