@@ -53,14 +53,14 @@
   file: hilmd/model/p_adapter.py
   original: "return v + self.alpha * out"
   replacement: "return v + self.alpha.detach() * out"
-  tests: [tests/test_model_training.py, tests/test_golden_curve.py]
+  tests: [tests/test_model_training.py, tests/test_golden_curve_adapters.py]
 
 - id: st-adapter-conv-over-space
   why: the ST-Adapter's depth-wise convolution runs over the patch rows instead of time
   file: hilmd/model/st_adapter.py
   original: "kernel_size=(kernel_t, 1, 1), padding=(kernel_t // 2, 0, 0)"
   replacement: "kernel_size=(1, kernel_t, 1), padding=(0, kernel_t // 2, 0)"
-  tests: [tests/test_model_units.py]
+  tests: [tests/test_model_units.py, tests/test_golden_curve_adapters.py]
 
 - id: p-adapter-keys-from-v
   why: the P-Adapter's keys are the frame tokens V instead of the HRS tokens I (a shape error at once)
