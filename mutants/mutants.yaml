@@ -111,3 +111,17 @@
   original: "small, medium = size_bins\n    return"
   replacement: "medium, small = size_bins\n    return"
   tests: [tests/test_eval_detection.py]
+
+- id: synthetic-box-shifted
+  why: the synthetic generator's risk box is 3 px right of the drawn object
+  file: hilmd/data/synthetic.py
+  original: "return [float(bx[:, 0].min()), float(bx[:, 1].min()), float(bx[:, 2].max()), float(bx[:, 3].max())]"
+  replacement: "return [float(bx[:, 0].min()) + 3, float(bx[:, 1].min()), float(bx[:, 2].max()) + 3, float(bx[:, 3].max())]"
+  tests: [tests/test_data_synthetic.py]
+
+- id: synthetic-box-from-first-frame
+  why: the record's risk box is the first frame's instead of the keyframe's
+  file: hilmd/data/synthetic.py
+  original: "x1, y1, x2, y2 = (round(v, 2) for v in rb_last)"
+  replacement: "x1, y1, x2, y2 = (round(v, 2) for v in (rb_first or rb_last))"
+  tests: [tests/test_data_synthetic.py]

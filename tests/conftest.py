@@ -8,7 +8,15 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("HILMD_SHARED", REPO.parent / "shared"))
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under the shared folder: ``$HILMD_SHARED`` when set, else ``../shared`` beside the
+    checkout. The one place the tests name it (module-level constants import this function)."""
+    return Path(os.environ.get("HILMD_SHARED", REPO.parent / "shared"), *parts)
+
+
+SHARED = shared_path()
 
 os.environ["HF_HUB_OFFLINE"] = "1"
 os.environ["TRANSFORMERS_OFFLINE"] = "1"

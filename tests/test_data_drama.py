@@ -7,14 +7,15 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import shared_path
 
 from hilmd.data.drama import DramaFormatError, build_rolisp, clean_risk_sentence
 from hilmd.data.rolisp import load_rolisp, stats
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE = REPO / "tests" / "fixtures" / "drama_raw"
-OFFICIAL_VAL = REPO / ".." / "shared" / "data" / "drama-rolisp" / "val.json"
-needs_official = pytest.mark.skipif(not OFFICIAL_VAL.is_file(), reason="../shared/data/drama-rolisp/val.json absent")
+OFFICIAL_VAL = shared_path("data", "drama-rolisp", "val.json")
+needs_official = pytest.mark.skipif(not OFFICIAL_VAL.is_file(), reason=f"{OFFICIAL_VAL} absent ($HILMD_SHARED or ../shared)")
 
 
 def _make_media():

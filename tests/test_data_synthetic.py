@@ -64,7 +64,9 @@ def test_layout_and_raw_records(synth):
         ordered = np.allclose(pts[0], [pts[:, 0].min(), pts[:, 1].max()]) and np.allclose(pts[2], [pts[:, 0].max(), pts[:, 1].min()])
         n_shuffled += not ordered
     assert n_str >= 3 and n_shuffled >= 3
-    assert info["invalid"] >= 1 and sum(1 for r in recs if r["Risk"] == "No") >= 0
+    assert info["invalid"] == sum(1 for line in lines if line["invalid"]) >= 1
+    # the records marked "Risk: No" are exactly the scenes generated as risk_no
+    assert sum(1 for r in recs if r["Risk"] == "No") == sum(1 for line in lines if line["invalid"] == "risk_no")
     assert info["mb"] < 15
 
 
@@ -160,3 +162,66 @@ def test_through_the_builder(synth, tmp_path):
         b = _clip(line["risk_box"])
         assert a["boxes"] == pytest.approx([b[0] / 256, b[1] / 160, b[2] / 256, b[3] / 160], abs=6e-4)
         assert a["caption"].startswith("there is ") and ". The ego car " in a["caption"]
+
+
+def test_risk_box_covers_the_risk_objects_pixels_in_the_keyframe(tmp_path, monkeypatch):
+    """The record's box (keyframe pixels) against the pixels the renderer drew for the risk object on
+    the last frame and that survive in the written keyframe PNG (not overdrawn by nearer objects)."""
+    import hilmd.data.synthetic as syn
+
+    drawn: dict[int, list] = {}   # clip -> [(mask of changed pixels, image right after)]
+    state = {"clip": None, "last": False}
+    render, draw, make = syn.render_frame, syn.draw_agent, syn.make_clip
+
+    def make_clip(cfg, i):
+        state["clip"] = i
+        drawn[i] = []
+        return make(cfg, i)
+
+    def render_frame(scene, cam, base, t, frame_idx):
+        state["last"], state["scene"] = frame_idx == cfg.frames - 1, scene
+        return render(scene, cam, base, t, frame_idx)
+
+    def in_risk_box(a) -> bool:
+        """The risk object; in a row of cones, every cone of the row (the box is the row's)."""
+        scene = state["scene"]
+        return a.risk or (scene.scenario == "cones" and a.kind == "cone" and a.motion == "static"
+                          and abs(a.x0) < syn.LANE_W and abs(a.z0 - scene.agents[0].z0) < 3.0)
+
+    def draw_agent(img, a, box, phase):
+        before = img.copy()
+        draw(img, a, box, phase)
+        if state["last"] and in_risk_box(a):
+            drawn[state["clip"]].append(((img != before).any(-1), img.copy()))
+
+    monkeypatch.setattr(syn, "make_clip", make_clip)
+    monkeypatch.setattr(syn, "render_frame", render_frame)
+    monkeypatch.setattr(syn, "draw_agent", draw_agent)
+    cfg = GenConfig(clips=16, seed=3, invalid_fraction=0.0, **CFG)
+    root = tmp_path / "raw"
+    generate(root, cfg, progress=False)
+    recs = json.loads((root / "integrated_output_v2.json").read_text())
+    TOL = 2.0  # px: anti-aliased edges (cv2.LINE_AA) reach up to ~1.5 px past the geometric box
+    checked = 0
+    for i, r in enumerate(recs):
+        assert drawn[i], f"clip {i}: the risk object was not drawn on the last frame"
+        pts = np.array([[float(p[0]), float(p[1])] for p in r["geometry"]])
+        x1, y1, x2, y2 = pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()
+        png = cv2.imread(str(root / "combined" / r["s3_fileUrl"].split("/combined/", 1)[1]), cv2.IMREAD_COLOR)
+        visible = np.zeros(png.shape[:2], bool)
+        every = np.zeros(png.shape[:2], bool)
+        for mask, after in drawn[i]:
+            every |= mask
+            visible |= mask & (png == after).all(-1)
+        assert visible.sum() >= 2, f"clip {i}: no pixel of the risk object survives in the keyframe"
+        ys, xs = np.nonzero(visible)
+        # every visible pixel of the risk object (its centre, OpenCV's convention) lies inside the box,
+        assert xs.min() >= x1 - TOL and xs.max() <= x2 + TOL, (i, (x1, x2), (xs.min(), xs.max()))
+        assert ys.min() >= y1 - TOL and ys.max() <= y2 + TOL, (i, (y1, y2), (ys.min(), ys.max()))
+        # and the box is the object's: the drawn pixels reach each of its edges (clipped to the image)
+        ys, xs = np.nonzero(every)
+        drawn_box = [xs.min(), ys.min(), xs.max(), ys.max()]
+        clipped = [max(x1, 0), max(y1, 0), min(x2, png.shape[1] - 1), min(y2, png.shape[0] - 1)]
+        assert np.abs(np.subtract(drawn_box, clipped)).max() <= TOL, (i, r["Agent-classifier"], drawn_box, clipped)
+        checked += 1
+    assert checked == 16

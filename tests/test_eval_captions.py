@@ -10,16 +10,15 @@ direct METEOR process and one CaptionScorer (module-scoped).
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
+from conftest import shared_path
 
 from hilmd.evaluation import CaptionScorer, compute_metrics
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("HILMD_SHARED", REPO.parent / "shared"))
-OFFICIAL_VAL = SHARED / "data" / "drama-rolisp" / "val.json"
+OFFICIAL_VAL = shared_path("data", "drama-rolisp", "val.json")
 FIXTURE = Path(__file__).parent / "fixtures" / "eval_captions.json"
 KEYS = ("bleu1", "bleu2", "bleu3", "bleu4", "meteor", "rouge_l", "cider")
 
@@ -177,6 +176,18 @@ def test_line_breaks_in_a_caption_do_not_shift_later_captions(scorer):
 
 
 def test_scorer_close_stops_meteor():
+    """close() ends METEOR's process (a stand-in here: the JVM's start-up costs ~9 s) and forgets it."""
+    import subprocess
+    import sys
+    import threading
+    from types import SimpleNamespace
+
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
     s = CaptionScorer()
     s.close()  # never started: nothing to do
-    assert s._meteor is None
+    s._meteor = SimpleNamespace(lock=threading.Lock(), meteor_p=proc)
+    assert proc.poll() is None
+    s.close()
+    assert proc.poll() is not None, "the METEOR process is still running after close()"
+    assert proc.stdin.closed
+    s.close()  # twice: nothing left to do

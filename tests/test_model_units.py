@@ -123,8 +123,20 @@ def test_query_aware_detector_act_target_is_best_iou_scale():
     h = torch.randn(3, 8)
     res = det(h, [torch.randn(3, n, 4) for n in (5, 3, 1)])
     assert res["boxes"].shape == (3, 3, 4) and res["logits"].shape == (3, 3)
-    b = res["boxes"]
-    assert (b >= 0).all() and (b <= 1).all() and (b[..., 2:] >= b[..., :2]).all()
+    assert not torch.allclose(res["boxes"][0], res["boxes"][1])  # the boxes depend on H and the features
+
+
+def test_query_aware_detector_returns_corner_boxes():
+    """The box head regresses (cx, cy, w, h) through a sigmoid; the detector returns (x1, y1, x2, y2)."""
+    det = QueryAwareDetector(8, [4], dim=8, num_heads=2)
+    cxcywh = torch.tensor([0.5, 0.4, 0.2, 0.3])
+    last = det.box_head.layers[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.logit(cxcywh))
+    res = det(torch.randn(2, 8), [torch.randn(2, 5, 4)])
+    want = torch.tensor([0.4, 0.25, 0.6, 0.55]).expand(2, 1, 4)
+    torch.testing.assert_close(res["boxes"], want, rtol=0, atol=1e-6)
 
 
 def test_box_text_round_trip():

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import copy
-import importlib.util
 import re
 from pathlib import Path
 
 import pytest
 import yaml
+from conftest import shared_path
 
 from hilmd.sweeps.spec import (
     PAPER_SWEEPS,
@@ -25,7 +25,7 @@ from hilmd.sweeps.spec import (
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = sweep_files(ROOT / "sweeps")
 IDS = [p.stem for p in SWEEPS]
-PAPER = ROOT.parent / "shared" / "paper" / "000_f528695d2cb81440.txt"
+PAPER = shared_path("paper", "000_f528695d2cb81440.txt")
 
 EXPECTED = PAPER_SWEEPS
 
@@ -150,12 +150,8 @@ def test_row_files_are_flat_dotted_and_exist(path):
 
 @pytest.mark.parametrize("path", SWEEPS, ids=IDS)
 def test_referenced_configs_exist(path):
-    overlays = [ROOT / "configs" / "scale" / f"{s}.yaml" for s in ("smoke", "tiny", "paper")]
-    if not (ROOT / "configs" / "hilmd.yaml").is_file() or not all(o.is_file() for o in overlays):
-        pytest.skip("configs/hilmd.yaml or the scale overlays configs/scale/*.yaml are not written yet")
     sweep = load_sweep(path)
-    _skip_unbuilt_data(sweep)
-    files = set(sweep.base_configs) | {f"configs/scale/{s}.yaml" for s in ("smoke", "tiny", "paper")}
+    files = set(sweep.base_configs) | {"configs/hilmd.yaml"} | {f"configs/scale/{s}.yaml" for s in ("smoke", "tiny", "paper")}
     files |= {v for v in _raw(path)["parameters"].get(ROW_PARAM, {}).get("values", [])}
     missing = sorted(f for f in files if not (ROOT / f).is_file())
     assert not missing, f"missing config files: {missing}"
@@ -239,39 +235,12 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
             assert "not run" in lines[r.label]
 
 
-def _model_importable() -> str | None:
-    for mod in ("hilmd.model", "hilmd.data", "hilmd.cli"):
-        try:
-            if importlib.util.find_spec(mod) is None:
-                return f"{mod} is not written yet"
-        except ImportError as err:
-            return f"{mod} does not import: {err}"
-    if not (ROOT / "configs" / "hilmd.yaml").is_file():
-        return "configs/hilmd.yaml is not written yet"
-    return None
-
-
-# data configs these sweeps name -> the DataModule module they need (hilmd.data is lazy)
-DATA_MODULES = {
-    "configs/data/shikra_rd.yaml": "hilmd.data.shikra",
-    "configs/data/trajectory.yaml": "hilmd.data.trajectory",
-}
-
-
-def _skip_unbuilt_data(sweep) -> None:
-    """Skip (with the reason) a sweep whose DataModule does not exist yet; fail once it does."""
-    for cfg in sweep.base_configs:
-        module = DATA_MODULES.get(cfg)
-        if module and not (ROOT / cfg).is_file() and importlib.util.find_spec(module) is None:
-            pytest.skip(f"{module} and {cfg} are not written yet (data engineer)")
-
-
 @pytest.fixture(scope="module")
 def cli_parser():
-    """The real LightningCLI parser of ``hilmd.cli`` (built once; nothing is instantiated)."""
-    reason = _model_importable()
-    if reason:
-        pytest.skip(reason)
+    """The real LightningCLI parser of ``hilmd.cli`` (built once; nothing is instantiated). An import
+    error of hilmd.model / hilmd.data / hilmd.cli fails every test that uses it (it used to skip them)."""
+    import hilmd.data  # noqa: F401
+    import hilmd.model  # noqa: F401
     from hilmd.cli import HiLMDCLI
 
     class _Stop(Exception):
@@ -300,7 +269,6 @@ def test_every_cell_resolves_against_the_config_schema(path, cli_parser, tmp_pat
     monkeypatch.setenv("WANDB_MODE", "disabled")
     monkeypatch.chdir(ROOT)
     sweep = load_sweep(path)
-    _skip_unbuilt_data(sweep)
     for cell in sweep.cells("smoke", [0]):
         args = cell.cli_args("configs/scale/smoke.yaml") + [
             f"--run_dir={tmp_path / cell.dirname}",
