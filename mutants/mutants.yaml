@@ -125,3 +125,24 @@
   original: "x1, y1, x2, y2 = (round(v, 2) for v in rb_last)"
   replacement: "x1, y1, x2, y2 = (round(v, 2) for v in (rb_first or rb_last))"
   tests: [tests/test_data_synthetic.py]
+
+- id: num-p-adapters-ignored
+  why: the built model has 2 P-Adapters whatever spatial.num_p_adapters says
+  file: hilmd/model/hilmd.py
+  original: "else p_adapter_blocks(n_blocks, spatial.num_p_adapters))"
+  replacement: "else p_adapter_blocks(n_blocks, 2))"
+  tests: [tests/test_sweep_cells_built.py]
+
+- id: tune-params-dropped
+  why: lightning_trial drops the suggested parameters (every trial trains the config's values)
+  file: hilmd/tune.py
+  original: "args += [f\"--{k}={v:.6e}\" for k, v in params.items()]"
+  replacement: "args += []"
+  tests: [tests/test_tune_lightning_trial.py]
+
+- id: eval-metrics-drop-last
+  why: the run scores its predictions without the last one (metrics.json no longer compute_metrics of predictions.json)
+  file: hilmd/model/hilmd.py
+  original: "metrics = dict(compute_metrics(anns, scored, metrics=ev.metrics, size_bins=size_bins))"
+  replacement: "metrics = dict(compute_metrics(anns[:-1], scored[:-1], metrics=ev.metrics, size_bins=size_bins))"
+  tests: [tests/test_scaleout_ddp_datamodule.py]

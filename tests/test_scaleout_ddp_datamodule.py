@@ -134,3 +134,23 @@ def test_ddp_validation_metrics_equal_one_process(runs):
         assert {"bleu4", "miou", "n"} <= set(numbers), sorted(m1)
         for k in numbers:
             assert m2[k] == pytest.approx(m1[k], rel=1e-6, abs=1e-9), (stage, k, m1[k], m2[k])
+
+
+@pytest.mark.slow
+def test_run_metrics_equal_compute_metrics_on_its_own_predictions(runs):
+    """<stage>_metrics.json is hilmd.evaluation.compute_metrics on <stage>_predictions.json and the
+    split's annotations file, as ``python -m hilmd.evaluate`` scores them (1 process and 2)."""
+    from hilmd.evaluation import compute_metrics
+
+    tmp, one, two = runs
+    for run in (one, two):
+        for stage in ("val", "test"):
+            written = json.loads((run / f"{stage}_metrics.json").read_text())
+            preds = json.loads((run / f"{stage}_predictions.json").read_text())
+            anns = json.loads((tmp / "data" / "rolisp" / f"{stage}.json").read_text())["annotations"]
+            again = compute_metrics(anns, preds, metrics=["bleu", "rouge_l", "cider", "iou"],
+                                    size_bins=tuple(written["size_bins"]))
+            numbers = [k for k, v in again.items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+            assert {"bleu4", "miou", "cider", "n"} <= set(numbers), sorted(again)
+            for k in numbers:
+                assert written[k] == pytest.approx(again[k], rel=1e-9, abs=1e-12), (run.name, stage, k)

@@ -1,0 +1,144 @@
+"""Each sweep cell's override is visible in what the CLI builds for it: the number of P-Adapters in
+the built model is the cell's value, the detector is the cell's kind, the loader reads the cell's HR
+frame, ... (``test_sweep_cells_smoke.py`` only checks that one cell per sweep runs and writes bleu4;
+``test_sweep_files.py`` that the arguments parse.)
+
+Built at smoke scale with ``build_cli(args, run=False)`` (model, data module, trainer; no data is
+generated, nothing runs), for a set of cells that together hold every (key, value) pair the sweep
+files set. A key without a structural check here fails the test: add its check.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hilmd.sweeps.spec import load_sweep, sweep_files
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _llm_trainable(model) -> list[str]:
+    return [n for n, p in model.named_parameters() if n.startswith("llm.") and p.requires_grad]
+
+
+def _backbone(model):
+    return model.spatial_encoder.backbone if model.spatial_encoder is not None else None
+
+
+def _encoder_ok(model, value) -> bool:
+    from hilmd.model.hrs_encoder import HFResNetBackbone, HFViTBackbone, HRSResNet, PatchEmbedBackbone
+
+    b = _backbone(model)
+    if value == "hrs_resnet":
+        return isinstance(b, HRSResNet)
+    if value == "none":
+        return isinstance(b, PatchEmbedBackbone)
+    if value in ("resnet50", "resnet101"):
+        return isinstance(b, HFResNetBackbone) and b.model.config.depths[2] == {"resnet50": 6, "resnet101": 23}[value]
+    if value in ("vit_b", "vit_l"):
+        return isinstance(b, HFViTBackbone) and b.model.config.num_hidden_layers == {"vit_b": 12, "vit_l": 24}[value]
+    raise AssertionError(f"unknown spatial.encoder {value!r}")
+
+
+def _detector_ok(model, value) -> bool:
+    from hilmd.model.detector import MLPDetector, QueryAwareDetector
+    from hilmd.text import BinBoxText, BoxText
+
+    det, box_text = model.detector, model.text_processor.box_text
+    return {
+        "query_aware": lambda: isinstance(det, QueryAwareDetector) and det.uses_query and box_text is None,
+        "detr": lambda: isinstance(det, QueryAwareDetector) and not det.uses_query and box_text is None,
+        "mlp": lambda: isinstance(det, MLPDetector) and box_text is None,
+        "llm_numeric": lambda: det is None and type(box_text) is BoxText,
+        "llm_vocab": lambda: det is None and isinstance(box_text, BinBoxText),
+    }[value]()
+
+
+def _p_adapters(model) -> dict:
+    return dict(model.vision.p_adapters or {})
+
+
+# key -> check(model, datamodule, value): True when the built objects show the value
+CHECKS = {
+    "model.init_args.spatial.num_p_adapters": lambda m, d, v: len(_p_adapters(m)) == v,
+    "model.init_args.spatial.enabled": lambda m, d, v: (m.spatial_encoder is not None) == v,
+    "model.init_args.spatial.alpha_gate": lambda m, d, v: bool(_p_adapters(m))
+    and all((pa.alpha is not None) == v for pa in _p_adapters(m).values()),
+    "model.init_args.spatial.encoder": lambda m, d, v: _encoder_ok(m, v),
+    "model.init_args.spatial.num_scales": lambda m, d, v: m.spatial_encoder.num_scales == v
+    and (m.detector is None or getattr(m.detector, "num_scales", v) in (0, v)),
+    "model.init_args.detector.type": lambda m, d, v: _detector_ok(m, v),
+    "model.init_args.llm.kind": lambda m, d, v: (m.llm.training_mode == "full") == (v == "text_decoder"),
+    "model.init_args.llm.training": lambda m, d, v: (
+        not _llm_trainable(m) or all("lora_" not in n for n in _llm_trainable(m)) if v == "frozen"
+        else bool(_llm_trainable(m)) and all("lora_" in n or n.startswith("llm.added.") for n in _llm_trainable(m))
+    ),
+    "model.init_args.loss.mode": lambda m, d, v: m.criterion.detach_detector_inputs == (v == "independent"),
+    "model.init_args.vision.st_adapter": lambda m, d, v: (m.vision.st_adapters is not None) == v,
+    "model.init_args.vision.input_size": lambda m, d, v: m.vision.image_size == v,
+    "data.init_args.hr_frame": lambda m, d, v: d.loader.hr_frame == v,
+    "data.init_args.hr_size": lambda m, d, v: d.loader.hr_size == v,
+    "data.init_args.num_hr_frames": lambda m, d, v: d.loader.num_hr_frames == v,
+    "data.init_args.video_size": lambda m, d, v: d.loader.video_size == v and m.vision.image_size == v,
+}
+# weights paths the tiny / paper rows set and smoke resets to null: nothing to see but the setting
+SETTING_ONLY = {"model.init_args.llm.pretrained", "model.init_args.llm.tokenizer", "model.init_args.spatial.pretrained"}
+
+
+def _covering_cells():
+    """Cells (sweep, cell) that together set every (key, value) pair of every sweep at smoke scale."""
+    pairs, chosen = set(), []
+    for path in sweep_files(ROOT / "sweeps"):
+        sweep = load_sweep(path)
+        for cell in sweep.cells("smoke", [0]):
+            new = {(k, repr(v)) for k, v in cell.overrides.items()} - pairs
+            if new:
+                pairs |= new
+                chosen.append((sweep, cell))
+    return chosen
+
+
+CELLS = _covering_cells()
+
+# Found by this test: the scale overlays' spatial.config (the HRS ResNet's widths / depths) is merged
+# into the HF ResNet's config (hilmd.model.hrs_encoder.build_backbone), so at smoke and tiny scale
+# resnet50 and resnet101 build the same backbone (depths [1, 1, 1, 1], 8.0 M parameters both).
+# Strict: these cells pass (and the marks must go) once the two differ.
+RESNET_DEPTHS = pytest.mark.xfail(
+    strict=True, reason="smoke/tiny spatial.config overrides the ResNet depths: resnet50 == resnet101")
+
+
+def _params():
+    out = []
+    for s, c in CELLS:
+        resnet = c.overrides.get("model.init_args.spatial.encoder") in ("resnet50", "resnet101")
+        out.append(pytest.param(s, c, id=f"{s.name}:{c.label}", marks=[RESNET_DEPTHS] if resnet else []))
+    return out
+
+
+def test_every_override_key_has_a_check():
+    keys = {k for _, c in CELLS for k in c.overrides}
+    assert keys - SETTING_ONLY - set(CHECKS) == set(), "add a structural check for these sweep keys"
+    assert "model.init_args.spatial.num_p_adapters" in keys
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sweep, cell", _params())
+def test_cell_override_is_in_the_built_model(sweep, cell, tmp_path, monkeypatch):
+    from hilmd.cli import build_cli
+
+    monkeypatch.chdir(ROOT)
+    args = cell.cli_args(sweep.scale_config("smoke"))
+    if args and args[0] in ("fit", "test", "validate"):
+        args = args[1:]
+    args += [f"--run_dir={tmp_path / 'run'}", "--wandb.mode=disabled"]
+    cli = build_cli(args, run=False)
+    model, data = cli.model, cli.datamodule
+    for key, value in cell.overrides.items():
+        if key in SETTING_ONLY:
+            group, name = key.split(".")[2:4]
+            assert getattr(model.settings[group], name) == value, (key, value)
+            continue
+        assert CHECKS[key](model, data, value), f"{sweep.name} {cell.label}: {key}={value!r} not in the built model"
