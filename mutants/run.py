@@ -9,7 +9,8 @@ replaced, pytest runs with ``-x`` (the mutant's own test files first, then -- wi
 ``--targeted`` -- the rest of the suite), and the file is restored. The checkout itself is never
 written to.
 
-A mutant is *killed* when a test fails, *survived* when every test passes, and an *ERROR* when its
+First the same tests run on the unmutated copy (the baseline): if they fail, nothing is reported
+(every mutant would look killed). A mutant is *killed* when a test fails, *survived* when every test passes, and an *ERROR* when its
 snippet is not found exactly once (the code moved: re-point the mutant) or pytest could not run
 (exit status 2-5: a collection error, no tests, a usage error). An error is never counted as killed.
 The exit status is 0 only when every mutant was killed.
@@ -176,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=900, help="seconds per pytest call")
     p.add_argument("--write", type=Path, help="write the result table (markdown) here")
     p.add_argument("--list", action="store_true", help="list the mutants and exit")
+    p.add_argument("--no-baseline", action="store_true",
+                   help="skip the unmutated run of the same tests (a failing baseline would make every mutant 'killed')")
     a = p.parse_args(argv)
     mutants = load_mutants(a.mutants)
     if a.list:
@@ -192,6 +195,15 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="hilmd-mutants-") as tmp:
         copy = Path(tmp) / "repo"
         copy_checkout(copy)
+        if not a.no_baseline:
+            files = sorted({t for m in mutants for t in m.tests}) if a.targeted else ["tests"]
+            b0 = time.perf_counter()
+            rc, out = _pytest(copy, files, a.timeout * max(1, len(files)))
+            if rc != 0:
+                print(f"ERROR baseline: the unmutated tests fail (pytest exit {rc}): {_first_failure(out)}")
+                print(out[-3000:])
+                return 2
+            print(f"baseline: {' '.join(files)} pass unmutated ({time.perf_counter() - b0:.0f} s)", flush=True)
         for m in mutants:
             r = run_one(m, copy, a.targeted, a.timeout)
             mark = {"killed": "killed  ", "survived": "SURVIVED", "ERROR": "ERROR   "}[r.status]

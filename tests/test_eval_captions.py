@@ -17,7 +17,6 @@ from conftest import shared_path
 
 from hilmd.evaluation import CaptionScorer, compute_metrics
 
-REPO = Path(__file__).resolve().parents[1]
 OFFICIAL_VAL = shared_path("data", "drama-rolisp", "val.json")
 FIXTURE = Path(__file__).parent / "fixtures" / "eval_captions.json"
 KEYS = ("bleu1", "bleu2", "bleu3", "bleu4", "meteor", "rouge_l", "cider")
