@@ -152,5 +152,6 @@ def test_run_metrics_equal_compute_metrics_on_its_own_predictions(runs):
                                     size_bins=tuple(written["size_bins"]))
             numbers = [k for k, v in again.items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
             assert {"bleu4", "miou", "cider", "n"} <= set(numbers), sorted(again)
+            # rel 1e-6: the run scores the loader's float32 boxes, the file holds float64 ones
             for k in numbers:
-                assert written[k] == pytest.approx(again[k], rel=1e-9, abs=1e-12), (run.name, stage, k)
+                assert written[k] == pytest.approx(again[k], rel=1e-6, abs=1e-9), (run.name, stage, k)
