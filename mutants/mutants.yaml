@@ -79,8 +79,8 @@
 - id: answer-end-h-off-by-one-after-generation
   why: "detector.token: answer_end reads H one token before the generated answer's end"
   file: hilmd/model/hilmd.py
-  original: "pos = torch.tensor([tp_len + n - 1 for n in lengths], device=emb.device)"
-  replacement: "pos = torch.tensor([tp_len + n - 2 for n in lengths], device=emb.device)"
+  original: "return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 1]"
+  replacement: "return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 2]"
   tests: [tests/test_model_alignment.py]
 
 - id: boxes-cxcywh
@@ -90,10 +90,9 @@
   replacement: "boxes = torch.sigmoid(raw)"
   tests: [tests/test_model_units.py, tests/test_model_detector_options.py]
 
-# Re-point after h-eval's merge: the gather moves from HiLMD._finish_eval to hilmd/evaluation/callback.py.
 - id: eval-gather-keeps-duplicates
   why: the evaluation gather keeps DistributedSampler's padded repeats across ranks
-  file: hilmd/model/hilmd.py
+  file: hilmd/evaluation/callback.py
   original: "if p[\"id\"] not in seen:"
   replacement: "if True:"
   tests: [tests/test_scaleout_ddp_datamodule.py]
@@ -142,7 +141,35 @@
 
 - id: eval-metrics-drop-last
   why: the run scores its predictions without the last one (metrics.json no longer compute_metrics of predictions.json)
-  file: hilmd/model/hilmd.py
-  original: "metrics = dict(compute_metrics(anns, scored, metrics=ev.metrics, size_bins=size_bins))"
-  replacement: "metrics = dict(compute_metrics(anns[:-1], scored[:-1], metrics=ev.metrics, size_bins=size_bins))"
+  file: hilmd/evaluation/callback.py
+  original: "metrics = dict(compute_metrics(anns, scored, metrics=record.get(\"metrics\"), size_bins=size_bins))"
+  replacement: "metrics = dict(compute_metrics(anns[:-1], scored[:-1], metrics=record.get(\"metrics\"), size_bins=size_bins))"
   tests: [tests/test_scaleout_ddp_datamodule.py]
+
+- id: qformer-queries-left-random
+  why: a converted Q-Former folder's query tokens are not loaded (the base starts unaligned)
+  file: hilmd/model/projection.py
+  original: "_copy(self.query_tokens, state[\"query_tokens\"], file, \"query_tokens\")"
+  replacement: "None"
+  tests: [tests/test_model_bases.py, tests/test_checkpoints_model.py]
+
+- id: frozen-qformer-in-train-mode
+  why: the frozen Q-Former is left out of the modules kept in eval mode (dropout on in training)
+  file: hilmd/model/hilmd.py
+  original: "mods: list[nn.Module] = [self.vision.vit, *self.projection.frozen_modules()]"
+  replacement: "mods: list[nn.Module] = [self.vision.vit]"
+  tests: [tests/test_model_bases.py]
+
+- id: video-frame-positions-ignored
+  why: Video-LLaMA's frame position embedding is not added (the video Q-Former cannot order frames)
+  file: hilmd/model/projection.py
+  original: "q = q + self.frame_position(torch.arange(t, device=v.device))[None, :, None]"
+  replacement: "q = q"
+  tests: [tests/test_model_bases.py]
+
+- id: ln-vision-applied-twice
+  why: BLIP-2's vision tower gets its final LayerNorm (ln_vision) applied a second time
+  file: hilmd/model/vision.py
+  original: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=False))"
+  replacement: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=True))"
+  tests: [tests/test_checkpoints_model.py]

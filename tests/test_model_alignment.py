@@ -67,7 +67,7 @@ def _capture_h(model):
 def test_answer_end_query_is_the_same_in_training_and_after_generation(monkeypatch):
     """detector.token: answer_end -- H is the last-layer state at the answer's eos: in the teacher-forced
     pass, and in the pass after generation when the model 'generates' the reference answer."""
-    model = tiny_model(seed=0, detector={"token": "answer_end"}).eval()
+    model = tiny_model(seed=0, detector={"token": "answer_end"}, generation={"max_new_tokens": 64}).eval()
     batch = tiny_batch(model)
     tp = model.text_processor
     seen = _capture_h(model)
@@ -85,13 +85,22 @@ def test_answer_end_query_is_the_same_in_training_and_after_generation(monkeypat
             ref.append(hidden[0, -1])
             assert not torch.allclose(hidden[0, -1], hidden[0, -2], atol=1e-3)  # neighbouring states differ
         ref = torch.stack(ref)
-        # 'generation' returns the reference answers (eos, then padding), as the LM's generate would
+        # real decoding, forced to write the reference answers (eos, then padding): the states H is
+        # read from are the ones the LM computes while it decodes
         answers = [batch["labels"][i][batch["labels"][i] != IGNORE_INDEX] for i in range(len(CAPTIONS))]
         width = max(len(a) for a in answers) + 2
         gen = torch.full((len(answers), width), tp.pad_token_id, dtype=torch.long)
         for i, a in enumerate(answers):
             gen[i, : len(a)] = a
-        monkeypatch.setattr(model.llm, "generate", lambda *a, **k: gen)
+
+        def force(input_ids, scores):       # input_ids: the tokens generated so far (inputs_embeds)
+            step = input_ids.shape[1]
+            out = torch.full_like(scores, float("-inf"))
+            out[torch.arange(len(scores)), gen[:, step]] = 0.0
+            return out
+
+        real = model.llm.generate
+        monkeypatch.setattr(model.llm, "generate", lambda *a, **k: real(*a, logits_processor=[force], **k))
         preds = model.generate(batch)
         h_gen = seen.pop()
     assert [p["id"] for p in preds] == batch["id"]
