@@ -99,7 +99,7 @@ def test_parameter_counts():
     st_one = D * r + r + r * 3 + r + r * D + D  # down, depth-wise conv (3,1,1), up
     frozen, lora = c["resnet50, LLM frozen"], c["resnet50, LLM lora"]
     assert frozen["st_adapters"] == 39 * st_one
-    assert lora["all"] - frozen["all"] == lora["lora"] == 32 * 8 * 2 * (4096 + 4096)
+    assert lora["all"] - frozen["all"] == lora["lora"] == 32 * 16 * 2 * (4096 + 4096)   # r = 16 on q, v (docs/paper_scale.md)
     assert frozen["vision"] == frozen["llm"] == 0
     assert (
         900e6 < c["frozen parts (total)"]["vision"] < 1.1e9 and 6.5e9 < c["frozen parts (total)"]["llm"] < 7e9

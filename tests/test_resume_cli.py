@@ -4,6 +4,8 @@ same trainable weights, bit for bit, and the same metrics.csv as the uninterrupt
 
 from __future__ import annotations
 
+import csv
+
 import os
 import subprocess
 import sys
@@ -51,8 +53,9 @@ def test_killed_fit_resumed_with_the_readme_command_equals_uninterrupted(data_an
     last = run / "checkpoints" / "last.ckpt"
     state = torch.load(last, map_location="cpu", weights_only=True)
     assert state["global_step"] == every
-    rows_before = (run / "csv" / "metrics.csv").read_text().splitlines()
-    assert len(rows_before) == 1 + kill   # header + every step logged before the kill
+    with open(run / "csv" / "metrics.csv", newline="") as f:
+        steps_before = {int(row["step"]) for row in csv.DictReader(f)}
+    assert steps_before == set(range(kill))   # every step logged before the kill (losses, learning rates)
 
     r = cli("fit", "--config", str(run / "config.yaml"), "--ckpt_path", str(last))
     assert r.returncode == 0, r.stderr[-3000:]

@@ -56,6 +56,31 @@ def _detector_ok(model, value) -> bool:
     }[value]()
 
 
+def _spatial_config_ok(model, value: dict) -> bool:
+    """The HRS backbone has the structure the cell's config builds (rebuilt on the meta device from
+    the cell's value alone: ``{}`` is the architecture's own defaults, e.g. ResNet-50's depths)."""
+    import torch
+
+    from hilmd.model.hrs_encoder import build_backbone
+
+    with torch.device("meta"):
+        ref = build_backbone(model.settings["spatial"].encoder, value)
+    shapes = lambda mod: {n: tuple(p.shape) for n, p in mod.named_parameters()}  # noqa: E731
+    return shapes(model.spatial_encoder.backbone) == shapes(ref)
+
+
+def _llm_config_ok(model, value: dict) -> bool:
+    cfg = model.llm.model.config
+    return all((cfg.model_type if k == "model_type" else getattr(cfg, k)) == v for k, v in value.items()
+               if k != "vocab_size")
+
+
+def _llm_dtype_ok(model, value) -> bool:
+    import torch
+
+    return model.llm.model.get_input_embeddings().weight.dtype == (getattr(torch, value) if value else torch.float32)
+
+
 def _p_adapters(model) -> dict:
     return dict(model.vision.p_adapters or {})
 
@@ -67,6 +92,9 @@ CHECKS = {
     "model.init_args.spatial.alpha_gate": lambda m, d, v: bool(_p_adapters(m))
     and all((pa.alpha is not None) == v for pa in _p_adapters(m).values()),
     "model.init_args.spatial.encoder": lambda m, d, v: _encoder_ok(m, v),
+    "model.init_args.spatial.config": lambda m, d, v: _spatial_config_ok(m, v),
+    "model.init_args.llm.config": lambda m, d, v: _llm_config_ok(m, v),
+    "model.init_args.llm.dtype": lambda m, d, v: _llm_dtype_ok(m, v),
     "model.init_args.spatial.num_scales": lambda m, d, v: m.spatial_encoder.num_scales == v
     and (m.detector is None or getattr(m.detector, "num_scales", v) in (0, v)),
     "model.init_args.detector.type": lambda m, d, v: _detector_ok(m, v),

@@ -311,7 +311,17 @@ def _resolved(parser, args: list[str]) -> dict:
     cfg = parser.parse_args(args).as_dict()["fit"]
     for key in ("config", "__path__", "run_dir"):
         cfg.pop(key, None)
-    return cfg
+    return _none_strings_as_null(cfg)
+
+
+def _none_strings_as_null(x):
+    """jsonargparse reads ``--key=null`` for a ``str | None`` setting as the string "None" (a config
+    file's ``null`` as None); HiLMD takes both as null (``hilmd.model.hilmd._as``)."""
+    if isinstance(x, dict):
+        return {k: _none_strings_as_null(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_none_strings_as_null(v) for v in x]
+    return None if x == "None" else x
 
 
 @pytest.mark.parametrize("path", SWEEPS, ids=IDS)
@@ -321,7 +331,6 @@ def test_local_cells_compose_as_the_wandb_agent_does(path, cli_parser, monkeypat
     (the agent's grid point given the scale's values, as a sweep file at that scale would list)."""
     monkeypatch.chdir(ROOT)
     sweep = load_sweep(path)
-    _skip_unbuilt_data(sweep)
     for scale in ("tiny", "paper"):   # smoke differs from tiny in sizes only, not in what it sets
         if scale == "paper" and sweep.scale_suffix:
             continue   # the paper overlays of other data families point at data that is not here
