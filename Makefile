@@ -22,7 +22,8 @@ $(VENV)/.installed: pyproject.toml constraints.txt requirements-nodeps.txt Makef
 
 .PHONY: help
 help: ## list the targets
-	@grep -hE '^[a-zA-Z0-9_%-]+:.*## ' $(MAKEFILE_LIST) | sort | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-28s\033[0m %s\n", $$1, $$2}'
+	@{ grep -hE '^[a-zA-Z0-9_%-]+:.*## ' $(MAKEFILE_LIST); $(MAKE) --no-print-directory -s help-tables; } | sort \
+	  | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-28s\033[0m %s\n", $$1, $$2}'
 
 .PHONY: install
 install: $(VENV)/.installed ## create .venv from nothing and install the pinned dependencies
@@ -33,8 +34,8 @@ test: install ## run the test suite (what .ci/run calls)
 
 .PHONY: lint
 lint: install ## ruff
-	$(VENV)/bin/ruff check hilmd tests
-	$(VENV)/bin/ruff format --check hilmd tests
+	$(VENV)/bin/ruff check hilmd tests diagnostics
+	$(VENV)/bin/ruff format --check hilmd tests diagnostics
 
 .PHONY: format
 format: install ## ruff format + autofix

@@ -71,7 +71,7 @@ class Stage0Recipe:
     # Which tokens the LM's loss covers on its text steps (``all``: every token, as tiny-v3 trains;
     # ``answer``: the answer and its eos only, as MiniGPT-4's instruction tuning), and how often
     # each answer form is drawn (weights of caption, caption + box, trajectory; equal weights draw
-    # uniformly, as tiny-v3 does). ``benchmarks/stage0_reading.py`` measures what they change:
+    # uniformly, as tiny-v3 does). ``diagnostics/stage0_reading.py`` measures what they change:
     # with ``answer``, (4, 4, 1) and 600 steps the LM names the risk right from the scene's text
     # description for 65 % of held-out clips instead of 18 % (prior 16 %), from the visual tokens
     # 13 % instead of 11 %, and the fine-tuned captions do not change (docs/log.md).

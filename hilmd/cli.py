@@ -18,9 +18,9 @@ What this CLI adds to Lightning's:
   with the hyperparameters; ``fit`` logs the learning rate of each parameter group (``lr/mllm``,
   ``lr/spatial``, ...);
 * evaluation: ``hilmd.evaluation.callback.EvaluationWriter`` (files and metrics of every validation
-  and test) and ``hilmd.predict.PredictionPictures`` (pictures, to W&B too);
+  and test) and ``hilmd.callbacks.PredictionPictures`` (pictures, to W&B too);
 * the model summary without Lightning's FLOPs column of zeros, with the trainable / frozen
-  parameters of each part (``hilmd.summary``); no ``--optimizer`` / ``--lr_scheduler`` (HiLMD's own
+  parameters of each part (``hilmd.callbacks``); no ``--optimizer`` / ``--lr_scheduler`` (HiLMD's own
   AdamW and schedule are the paper's); torch threads = the cores the loader's workers leave;
 * ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
   start per sweep cell);
@@ -331,8 +331,8 @@ class HiLMDCLI(LightningCLI):
         """Evaluation files and metrics for validate / test (and fit's validations), pictures, the final
         checkpoint, the prediction writer. Without a subcommand (``build_cli(run=False)``: the tuner,
         ``load_run``) the evaluation files and metrics only."""
+        from hilmd.callbacks import PredictionPictures, PredictionWriter
         from hilmd.evaluation.callback import EvaluationWriter
-        from hilmd.predict import PredictionPictures, PredictionWriter
 
         if self.subcommand == "predict":
             return [PredictionWriter()]
@@ -364,10 +364,10 @@ def size_torch_threads(num_workers: int) -> int:
 
 
 def honest_summary(trainer: Trainer) -> None:
-    """Lightning's ModelSummary (FLOPs column of zeros) -> hilmd.summary.PartsSummary, same depth."""
+    """Lightning's ModelSummary (FLOPs column of zeros) -> hilmd.callbacks.PartsSummary, same depth."""
     from lightning.pytorch.callbacks import ModelSummary
 
-    from hilmd.summary import PartsSummary
+    from hilmd.callbacks import PartsSummary
 
     for k, cb in enumerate(trainer.callbacks):
         if isinstance(cb, ModelSummary) and not isinstance(cb, PartsSummary):

@@ -261,7 +261,7 @@ class TextProcessor:
 
 def check_labels(labels: torch.Tensor, input_ids: torch.Tensor, image_token_id: int) -> None:
     """The model's guard on a batch: every row supervises at least one token, never a placeholder."""
-    if labels.is_meta:  # a batch of shapes only (hilmd.meta): no values to check
+    if labels.is_meta:  # a batch of shapes only (hilmd.profiling.meta): no values to check
         return
     supervised = labels != IGNORE_INDEX
     empty = (~supervised.any(dim=1)).nonzero().flatten().tolist()

@@ -24,78 +24,26 @@ define hilmd_sweep
 	$(PY) -m hilmd.sweep run sweeps/$(1).yaml --scale $(SCALE) --seeds $(SEEDS) --jobs $(JOBS) --out $(SWEEP_OUT) $(SWEEP_ARGS)
 endef
 
-.PHONY: table-sota
-table-sota: install ## tab:sota, comparison with the state of the art (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,sota)
+# One target per paper table: the list is the sweeps/*.paper.yaml files (a new table is a sweep file and
+# its paper file, no line here); `make help` lists them with the sweep file's description.
+HILMD_SWEEPS := $(sort $(patsubst sweeps/%.paper.yaml,%,$(wildcard sweeps/*.paper.yaml)))
+HILMD_TABLES := $(filter-out resolution trends,$(HILMD_SWEEPS))
 
-.PHONY: table-ablation-modules
-table-ablation-modules: install ## tab:eachmodule, each module of the spatial stream (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-modules)
+.PHONY: $(addprefix table-,$(HILMD_TABLES))
+$(addprefix table-,$(HILMD_TABLES)): table-%: install
+	$(call hilmd_sweep,$*)
 
-.PHONY: table-ablation-generator
-table-ablation-generator: install ## tab:generator, caption generators (LLMs, decoder) (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-generator)
-
-.PHONY: table-versatility
-table-versatility: install ## tab:applied, the spatial stream on BLIP-2 and Video-LLaMA (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,versatility)
-
-.PHONY: table-ablation-frame
-table-ablation-frame: install ## tab:frame, which frame is the HR frame (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-frame)
-
-.PHONY: table-ablation-num-frames
-table-ablation-num-frames: install ## tab:combiningframe, 1-3 HR frames (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-num-frames)
-
-.PHONY: table-ablation-joint
-table-ablation-joint: install ## tab:joint, joint vs independent training (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-joint)
-
-.PHONY: table-ablation-backbone
-table-ablation-backbone: install ## tab:HRES, HRS encoder backbones at 400^2 (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-backbone)
-
-.PHONY: table-ablation-scales
-table-ablation-scales: install ## tab:multiscale, 1-3 feature scales (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-scales)
-
-.PHONY: table-ablation-adapters
-table-ablation-adapters: install ## tab:numberofim, number of P-Adapters (the README's main job) (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-adapters)
-
-.PHONY: table-ablation-alpha
-table-ablation-alpha: install ## tab:alpha, P-Adapter with / without alpha (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-alpha)
-
-.PHONY: table-ablation-detector
-table-ablation-detector: install ## tab:qdh, detector types (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-detector)
-
-.PHONY: table-ablation-training
-table-ablation-training: install ## tab:training, frozen vs LoRA LLM (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-training)
-
-.PHONY: table-ablation-position
-table-ablation-position: install ## tab:position, box as vocabulary / numbers / detector (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,ablation-position)
-
-.PHONY: table-shikra-rd
-table-shikra-rd: install ## tab:shikrard, Shikra-RD referential dialogue (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,shikra-rd)
-
-.PHONY: table-open-loop
-table-open-loop: install ## tab:open-loop, language trajectory prediction (ADE/FDE) (SCALE=smoke|tiny|paper)
-	$(call hilmd_sweep,open-loop)
+.PHONY: help-tables
+help-tables:
+	@for n in $(HILMD_TABLES); do \
+	  d=$$(sed -n 's/^description: *"\{0,1\}HiLM-D \([^"]*\)"\{0,1\} *$$/\1/p' sweeps/$$n.yaml | head -1); \
+	  echo "table-$$n: ## $$d (SCALE=smoke|tiny|paper)"; \
+	done
 
 .PHONY: figure-resolution
 figure-resolution: install ## fig:compare, B4 / mIoU against input resolution, baseline vs ours (SCALE=smoke|tiny|paper)
 	@test -f $(SWEEP_OUT)/profile/resolution_cost.json || $(PY) -m hilmd.profile --resolutions 224 400 672 1000 --out $(SWEEP_OUT)/profile
 	$(call hilmd_sweep,resolution)
-
-HILMD_TABLES := sota ablation-modules ablation-generator versatility ablation-frame ablation-num-frames \
-	ablation-joint ablation-backbone ablation-scales ablation-adapters ablation-alpha ablation-detector \
-	ablation-training ablation-position shikra-rd open-loop
 
 .PHONY: tables
 tables: install ## every table and the figure of Section 4 in turn (make -k tables goes on past a failed sweep)

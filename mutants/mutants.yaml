@@ -134,7 +134,7 @@
 
 - id: tune-params-dropped
   why: lightning_trial drops the suggested parameters (every trial trains the config's values)
-  file: hilmd/tune.py
+  file: hilmd/sweeps/tune.py
   original: "args += [f\"--{k}={v:.6e}\" for k, v in params.items()]"
   replacement: "args += []"
   tests: [tests/test_tune_lightning_trial.py]

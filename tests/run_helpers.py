@@ -1,8 +1,8 @@
-"""Shared by the tests that run the CLI end to end or import a benchmark script."""
+"""Shared by the tests that run the CLI end to end or import a diagnostic (``diagnostics/``)."""
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 from pathlib import Path
 from types import ModuleType
 
@@ -10,11 +10,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def benchmark(name: str) -> ModuleType:
-    """``benchmarks/<name>.py`` as a module (the scripts are not a package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """``diagnostics/<name>.py`` (the diagnostics package at the repository root)."""
+    return importlib.import_module(f"diagnostics.{name}")
 
 
 def fit(tmp_path: Path, monkeypatch, steps: int = 1, scale: str = "smoke", extra: tuple[str, ...] = ()

@@ -14,8 +14,8 @@ import pytest
 import torch
 from model_helpers import tiny_model
 
+from hilmd.callbacks import part_modes, summary_text
 from hilmd.cli import size_torch_threads, wandb_config
-from hilmd.summary import part_modes, summary_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,8 +113,8 @@ def test_smoke_fit_logs_what_users_expect(tmp_path, monkeypatch):
     import csv
 
     import hilmd.cli
+    from hilmd.callbacks import PartsSummary
     from hilmd.cli import build_cli
-    from hilmd.summary import PartsSummary
 
     fake = _fake_wandb_logger()
     monkeypatch.setattr(hilmd.cli, "WandbLogger", fake)

@@ -137,7 +137,7 @@ def test_shikra_boolean_box_is_refused(tmp_path):
 
 
 def test_non_utf8_predictions_file_is_named(tmp_path):
-    from hilmd.evaluate import main
+    from hilmd.evaluation.cli import main
 
     ann = tmp_path / "ann.json"
     ann.write_text(json.dumps({"annotations": [{"id": 0, "image_id": "/a", "caption": "a car. The ego car x. Please y.",

@@ -107,7 +107,7 @@ def test_spice_without_setup_says_what_is_missing(monkeypatch, tmp_path):
 
 
 def test_cli_writes_and_prints_metrics(tmp_path, capsys):
-    from hilmd.evaluate import main
+    from hilmd.evaluation.cli import main
 
     data = json.loads(FIXTURE.read_text())
     ann_path, pred_path = tmp_path / "val.json", tmp_path / "preds.json"

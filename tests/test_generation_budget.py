@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
 from pathlib import Path
 
@@ -30,9 +30,7 @@ def test_an_explicit_budget_is_kept():
 
 
 def test_answer_lengths_benchmark_measures_each_form(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("answer_lengths", ROOT / "benchmarks" / "answer_lengths.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("diagnostics.answer_lengths")
     ann = {"annotations": [{"id": i, "image_id": f"x{i}", "caption": c, "boxes": b}
                            for i, (c, b) in enumerate(zip(CAPTIONS, BOXES))]}
     (tmp_path / "a.json").write_text(json.dumps(ann))

@@ -1,6 +1,6 @@
-"""benchmarks/paper_step.py's core at the smoke model's size: build, forward, backward, optimizer step."""
+"""diagnostics/paper_step.py's core at the smoke model's size: build, forward, backward, optimizer step."""
 
-import importlib.util
+import importlib
 import math
 from pathlib import Path
 
@@ -8,10 +8,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("paper_step", ROOT / "benchmarks" / "paper_step.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("diagnostics.paper_step")
 
 
 def test_one_training_step_per_phase():

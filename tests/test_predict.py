@@ -14,7 +14,7 @@ from run_helpers import fit_smoke
 @pytest.mark.slow
 def test_predict_on_a_clip_folder_and_a_video_file(tmp_path, monkeypatch, capsys):
     from hilmd.cli import build_cli
-    from hilmd.predict import discover_clips
+    from hilmd.data.clips import discover_clips
 
     data, run = fit_smoke(tmp_path, monkeypatch, steps=1)
     ckpt = run / "checkpoints" / "final.ckpt"
@@ -39,7 +39,7 @@ def test_predict_on_a_clip_folder_and_a_video_file(tmp_path, monkeypatch, capsys
     out = tmp_path / "predict"
     capsys.readouterr()
     build_cli(["predict", "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}",
-               "--data=hilmd.predict.ClipFolderDataModule", f"--data.path={clips}", "--data.video_size=32",
+               "--data=hilmd.data.ClipFolderDataModule", f"--data.path={clips}", "--data.video_size=32",
                "--data.hr_size=64", f"--run_dir={out}", "--wandb.mode=disabled"])
     printed = capsys.readouterr().out
     assert printed.count("caption:") == 2 and printed.count("box:") == 2

@@ -1,4 +1,4 @@
-"""hilmd.evaluation.probe (linear probes, clip labels) and benchmarks/readout_probe.py on a smoke run."""
+"""hilmd.evaluation.probe (linear probes, clip labels) and diagnostics/readout_probe.py on a smoke run."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch._subclasses.fake_tensor import FakeTensorMode
 
-from hilmd.flops import count_flops, flops_of
+from hilmd.profiling.flops import count_flops, flops_of
 
 
 def test_linear_by_hand():
@@ -126,7 +126,7 @@ def test_counting_switch_rejects_unknown():
 def test_module_total_sees_only_linear_and_conv_modules():
     """A hook-based counter's view: nn.Linear / nn.Conv forward calls only, not F.linear on a module's
     weight, not attention matmuls (what thop / ptflops report)."""
-    from hilmd.flops import module_total
+    from hilmd.profiling.flops import module_total
 
     class Toy(nn.Module):
         def __init__(self):

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from hilmd import profile as prof
+from hilmd.profiling import resolution as prof
 
 
 @pytest.fixture(scope="module")

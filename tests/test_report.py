@@ -4,7 +4,7 @@ import json
 import re
 from pathlib import Path
 
-from hilmd.report import LOG, build_report
+from hilmd.sweeps.report import LOG, build_report
 
 REFS = {
     "a": "there is blue van cutting into the ego lane. The ego car may move straight ahead. Please need to halt.",

@@ -87,7 +87,7 @@ def test_training_run_files_are_byte_identical_after_test_and_predict(tmp_path, 
     assert not (run / "test_metrics.json").exists()
     clip = next((data / "combined").rglob("movie.gif")).parent
     cli = build_cli(["predict", "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}",
-                     "--data=hilmd.predict.ClipFolderDataModule", f"--data.path={clip}", "--data.video_size=32",
+                     "--data=hilmd.data.ClipFolderDataModule", f"--data.path={clip}", "--data.video_size=32",
                      "--data.hr_size=64", "--wandb.mode=disabled"])
     pred_dir = Path(cli.trainer.default_root_dir)
     assert pred_dir.parent == run.resolve() and (pred_dir / "predictions.json").is_file()

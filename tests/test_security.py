@@ -64,7 +64,7 @@ def test_no_loader_runs_a_crafted_checkpoint(smoke_run, tmp_path, monkeypatch):
     shutil.copytree(smoke_run, run)
     evil = _craft(run / "checkpoints" / "final.ckpt", marker)
     with pytest.raises(pickle.UnpicklingError, match="Weights only load failed"):
-        load_run(run)   # benchmarks/* load runs through here
+        load_run(run)   # diagnostics/* load runs through here
     monkeypatch.chdir(ROOT)
     for sub in ("test", "fit", "validate", "predict"):   # --ckpt_path, through the CLI and Lightning
         with pytest.raises(pickle.UnpicklingError):

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # -- the paper-shape build without weights ----------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper():
-    from hilmd.meta import build_meta, example_batch, without_weights
+    from hilmd.profiling.meta import build_meta, example_batch, without_weights
 
     config = chk.resolve(
         [
@@ -74,7 +74,7 @@ def test_paper_forward_on_meta(paper):
 
 
 def test_unknown_and_stale_weights_are_named():
-    from hilmd.meta import UnknownWeights, without_weights
+    from hilmd.profiling.meta import UnknownWeights, without_weights
 
     with pytest.raises(UnknownWeights, match=r"model.init_args.llm.pretrained: .*HILMD_NOPE_PATH"):
         without_weights({"llm": {"pretrained": "${HILMD_NOPE_PATH}"}})

@@ -321,7 +321,6 @@ def test_local_cells_compose_as_the_wandb_agent_does(path, cli_parser, monkeypat
     (the agent's grid point given the scale's values, as a sweep file at that scale would list)."""
     monkeypatch.chdir(ROOT)
     sweep = load_sweep(path)
-    _skip_unbuilt_data(sweep)
     for scale in ("tiny", "paper"):   # smoke differs from tiny in sizes only, not in what it sets
         if scale == "paper" and sweep.scale_suffix:
             continue   # the paper overlays of other data families point at data that is not here

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -149,7 +150,7 @@ def _run(n, seed, b4, miou, state="finished"):
 
 
 def test_table_from_a_wandb_sweep(tmp_path):
-    from hilmd.sweep import main
+    from hilmd.sweeps.cli import main
 
     api = _FakeApi(
         [
@@ -189,12 +190,25 @@ def test_table_from_a_wandb_sweep(tmp_path):
 
 
 def test_every_sweep_has_a_make_target():
+    """The table targets come from the sweeps/*.paper.yaml files (no hand-kept list): each is in
+    `make help` and runs its sweep."""
+    import subprocess
+
+    env = {**os.environ, "MAKEFLAGS": ""}
+    listed = subprocess.run(["make", "-s", "--no-print-directory", "help-tables"], cwd=ROOT, env=env,
+                            capture_output=True, text=True, check=True).stdout
     mk = (ROOT / "mk" / "sweeps.mk").read_text()
     for path in sweep_files(ROOT / "sweeps"):
-        if path.stem not in PAPER_TABLES:  # other sweeps (e.g. trends) bring their own mk file
+        if path.stem not in PAPER_TABLES:
             continue
-        target = "figure-resolution" if path.stem == "resolution" else f"table-{path.stem}"
-        assert f"\n{target}: install ## " in mk, target
+        if path.stem in ("resolution", "trends"):   # their own targets (figure-resolution, table-trends)
+            target = "figure-resolution" if path.stem == "resolution" else "table-trends"
+            assert f"\n{target}: install ## " in mk, target
+            continue
+        assert f"table-{path.stem}: ## " in listed, path.stem
+        dry = subprocess.run(["make", "-n", f"table-{path.stem}"], cwd=ROOT, env=env, capture_output=True,
+                             text=True, check=True).stdout
+        assert f"-m hilmd.sweep run sweeps/{path.stem}.yaml" in dry, dry[-500:]
     for target in ("tables", "tune", "tune-workers"):
         assert f"\n{target}: install ## " in mk, target
 

@@ -13,7 +13,7 @@ import optuna
 import pytest
 import yaml
 
-from hilmd.tune import run_study
+from hilmd.sweeps.tune import run_study
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import optuna
 import pytest
 
-from hilmd.tune import load_space, make_storage, objective_value, pruning_callback, run_study
+from hilmd.sweeps.tune import load_space, make_storage, objective_value, pruning_callback, run_study
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -134,7 +134,7 @@ def test_a_smoke_study_prunes_mid_training_and_keeps_each_checkpoint(tmp_path, m
     a pruner that prunes at the first report stops each trial at step 2 of 4."""
     import yaml
 
-    from hilmd import tune
+    from hilmd.sweeps import tune
 
     monkeypatch.chdir(ROOT)
     space = yaml.safe_load((ROOT / "configs/tune/space.yaml").read_text())

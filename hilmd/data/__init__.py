@@ -5,10 +5,10 @@
 * ``hilmd.data.synthetic``: ``python -m hilmd.data.synthetic --out RAW --clips N --seed S``
 * ``hilmd.data.frames``: OpenCV clip / HR-frame loading
 * DataModules (``data.class_path``): :class:`DramaRolispDataModule`, :class:`ShikraRDDataModule`,
-  :class:`TrajectoryQADataModule`
+  :class:`TrajectoryQADataModule`, :class:`ClipFolderDataModule` (your own clips, ``hilmd.data.clips``)
 """
 
-__all__ = ["DramaRolispDataModule", "ShikraRDDataModule", "TrajectoryQADataModule"]
+__all__ = ["DramaRolispDataModule", "ShikraRDDataModule", "TrajectoryQADataModule", "ClipFolderDataModule"]
 
 
 def __getattr__(name):  # lazy: `python -m hilmd.data.rolisp` must not import torch / lightning
@@ -24,4 +24,8 @@ def __getattr__(name):  # lazy: `python -m hilmd.data.rolisp` must not import to
         from hilmd.data.trajectory import TrajectoryQADataModule
 
         return TrajectoryQADataModule
+    if name == "ClipFolderDataModule":
+        from hilmd.data.clips import ClipFolderDataModule
+
+        return ClipFolderDataModule
     raise AttributeError(name)

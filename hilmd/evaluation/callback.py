@@ -28,9 +28,9 @@ from collections.abc import Mapping
 import torch
 from lightning.pytorch import Callback, LightningModule, Trainer
 
-from . import compute_metrics, resolve_metrics
 from .detection import DEFAULT_SIZE_BINS
 from .iou_metric import IOU_KEYS, BoxIoU
+from .metrics import compute_metrics, resolve_metrics
 
 STAGES = ("val", "test")
 

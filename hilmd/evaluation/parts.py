@@ -8,7 +8,7 @@ blur: how often is each sentence exactly right, against the accuracy of always w
 split's most frequent sentence, and how many of the generated captions are one and the same.
 
 ``part_accuracy(predictions, references)`` -> a dict of percentages (see its docstring);
-``benchmarks/caption_accuracy.py`` prints it for trained runs, ``python -m hilmd.report`` puts a
+``diagnostics/caption_accuracy.py`` prints it for trained runs, ``python -m hilmd.report`` puts a
 table of it under each sweep (``parts_table``).
 """
 
@@ -115,7 +115,7 @@ def matched_accuracy(anns: Sequence[dict], preds: Sequence[dict | None]) -> dict
 def run_accuracy(run: Path, references: Path | None = None) -> dict[str, float]:
     """``part_accuracy`` of one run directory's ``test_predictions.json`` against its test split,
     matched by id as ``compute_metrics`` matches them; a bad file is an error naming it."""
-    from hilmd.evaluation import match_predictions, normalize_annotations
+    from .metrics import match_predictions, normalize_annotations
 
     ref_path = Path(references or references_of(run))
     pred_path = Path(run) / "test_predictions.json"

@@ -1,6 +1,6 @@
 """Linear probes: how much of a class a fixed set of features carries.
 
-Used by the diagnostics in ``benchmarks/`` (``scene_identification.py``, ``readout_probe.py``) to
+Used by the diagnostics in ``diagnostics/`` (``scene_identification.py``, ``readout_probe.py``) to
 ask what a stream of the model *could* say about a clip, beside what its captions do say.
 
 * ``clip_labels(root, label)``: image_id -> the class of a benchmark clip, either its scenario

@@ -417,7 +417,7 @@ class HiLMD(L.LightningModule):
                     h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             has_box = batch["has_box"]
-            if has_box.is_meta:   # a batch of shapes only (hilmd.meta): every sample has a box
+            if has_box.is_meta:   # a batch of shapes only (hilmd.profiling.meta): every sample has a box
                 losses.update(self.detector.loss(det_out, batch["box"].float()))
             elif bool(has_box.any()):
                 sel = {k: v[has_box] for k, v in det_out.items()}

@@ -126,7 +126,7 @@ class OptimSettings:
 @dataclass
 class GenerationSettings:
     # null: max_caption_tokens + the box sentence's length under the model's tokenizer (llm_numeric,
-    # llm_vocab), so that no row's answer is cut (benchmarks/answer_lengths.py has the measurements)
+    # llm_vocab), so that no row's answer is cut (diagnostics/answer_lengths.py has the measurements)
     max_new_tokens: int | None = None
     max_caption_tokens: int = 72                # the longest DRAMA-ROLISP caption: 56 (+25 %), Llama-like tokens
     num_beams: int = 1                          # greedy by default

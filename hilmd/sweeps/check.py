@@ -7,7 +7,7 @@ For each cell of the grid (seed 0) this takes the exact command line the runner 
 (``Sweep.cells`` / ``Cell.cli_args``), resolves it through the CLI's own LightningCLI parser in
 process without instantiating anything (so a misspelt key or a value of the wrong type fails here,
 naming the key), rewrites every weights path into the architecture's random config
-(``hilmd.meta.without_weights``: paper checkpoints and stage-0 folders alike, built or not), builds
+(``hilmd.profiling.meta.without_weights``: paper checkpoints and stage-0 folders alike, built or not), builds
 the model through the ``HiLMD`` constructor under ``torch.device("meta")``, runs one training
 forward pass on a meta batch of the cell's data shapes (video size, frames, HR size and frames,
 the per-device batch), and estimates the training memory per device the way ``hilmd.profile``
@@ -245,7 +245,7 @@ def data_shapes(config: dict[str, Any]) -> dict[str, Any]:
 
 def check_config(config: dict[str, Any], label: str = "", cache: dict | None = None) -> CellCheck:
     """Build the resolved config's model on meta, run a training forward pass, estimate its memory."""
-    from hilmd.meta import UnknownWeights, build_meta, without_weights
+    from hilmd.profiling.meta import UnknownWeights, build_meta, without_weights
 
     start = time.monotonic()
     model_cfg = config.get("model") or {}
@@ -273,7 +273,7 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
             model = build_meta(init_args, model_cfg.get("class_path", "hilmd.model.HiLMD"), rewrite=False)
         except Exception as err:
             raise ConfigError(f"{type(err).__name__}: {err}", _key_in(str(err)) or _group_of(err)) from None
-        from hilmd.profile import memory_estimate
+        from hilmd.profiling.resolution import memory_estimate
 
         trainable, frozen = _count(model)
         half = sorted(
@@ -326,7 +326,7 @@ def _count(model) -> tuple[int, int]:
 
 
 def _batch(model, shapes: dict, batch_size: int) -> dict:
-    from hilmd.meta import example_batch
+    from hilmd.profiling.meta import example_batch
 
     return example_batch(
         model,

@@ -1,6 +1,6 @@
 """Boxes of a trained run when H reads the reference answer instead of the generated one.
 
-``python benchmarks/teacher_forced_boxes.py RUN_DIR [RUN_DIR ...] [--split val|test] [--batches N]``
+``python -m diagnostics.teacher_forced_boxes RUN_DIR [RUN_DIR ...] [--split val|test] [--batches N]``
 
 RUN_DIR is a CLI run directory (``config.yaml`` + ``checkpoints/final.ckpt``; every sweep cell is
 one). The test metrics read H after generation, so a box can be wrong because the caption named

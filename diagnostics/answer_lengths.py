@@ -1,7 +1,7 @@
 """How many tokens a ROLISP answer takes, per way of writing the box: the numbers behind
 ``generation.max_caption_tokens`` (configs/hilmd.yaml) and the box sentence's budget.
 
-    python benchmarks/answer_lengths.py [--annotations val.json ...] [--tokenizer DIR]
+    python -m diagnostics.answer_lengths [--annotations val.json ...] [--tokenizer DIR]
 
 For each annotation file (default: the official DRAMA-ROLISP validation file, when ``../shared`` or
 ``$HILMD_SHARED`` has it, else the smoke benchmark's) it prints the longest, 99th percentile and mean

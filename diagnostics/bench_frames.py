@@ -1,6 +1,6 @@
 """Frame-loading throughput (clips/s, one process) at the tiny and the paper resolutions.
 
-``python benchmarks/bench_frames.py [--clips N] [--out data/bench_frames]``
+``python -m diagnostics.bench_frames [--clips N] [--out data/bench_frames]``
 
 Generates synthetic raw DRAMA data (tiny: 512x320 keyframes, 256x160 GIF clips; paper: 1920x1208
 keyframes like the Honda camera, 960x604 GIFs) once under ``--out``, then times

@@ -1,21 +1,20 @@
-"""Prediction on your own clips, and pictures of predictions.
+"""The Lightning callbacks the CLI adds (``hilmd.cli``), beside the evaluation writer
+(``hilmd.evaluation.callback``):
 
-``python -m hilmd.cli predict --config <the run's config.yaml> --ckpt_path <ckpt> \\
-    --data=hilmd.predict.ClipFolderDataModule --data.path <clip folder | video file | folder of clips>``
-
-prints the caption and box of each clip and writes, into the run directory, ``predictions.json``
-and one picture per clip (``pictures/<id>.png``: the box drawn on the HR frame, the caption under
-it). A clip is
-
-* a video file OpenCV reads (``.mp4``, ``.avi``, ``.gif``, ...), or
-* a folder of frame images (sorted by name; the last one is the keyframe), or
-* a DRAMA-layout folder (``frame_<n>.png`` keyframe + ``movie.gif``).
-
-A folder that holds clips (sub-folders or video files) predicts each of them.
-
-:class:`PredictionPictures` is added by the CLI to every ``fit`` and ``test``: after each validation and test, pictures of a
-seeded sample of the split go to ``<run_dir>/<stage>_pictures/`` and, when W&B is on, to the W&B run
-as images with boxes, with a table of the predictions.
+* ``PredictionWriter`` (``predict``): prints each clip's caption and box, writes ``predictions.json`` and
+  one picture per clip (the box drawn on the HR frame, the caption under it);
+* ``PredictionPictures`` (``fit``, ``validate``, ``test``): after each validation and test, pictures of a
+  seeded sample of the split go to ``<run_dir>/<stage>_pictures/`` and, when W&B is on, to the W&B run
+  as images with boxes, with a table of the predictions;
+* ``PartsSummary``, in the place of Lightning's model summary (printed when ``fit`` starts): honest
+  about what trains. Lightning's own summary has a FLOPs column that is zero for every module (it counts FLOPs only
+through ``example_input_array``, which a video + HR-frame + text batch does not fit) and a "Total
+Flops: 0" line. :class:`PartsSummary` prints Lightning's module table without that column, then one
+row per part of the model (``parameter_counts()``: ST-Adapters, P-Adapters, HRS encoder, the LLM,
+LoRA, ...) with its trainable and frozen parameters and the mode of the modules that hold them
+(``train``, ``eval`` or ``mixed``: the train() / eval() state that dropout and BatchNorm follow, not
+whether the weights train -- LoRA's matrices train inside the frozen LLM, in eval mode). FLOPs per
+part come from ``python -m hilmd.profile`` (``hilmd.profiling.flops``), which runs a real batch.
 """
 
 from __future__ import annotations
@@ -26,88 +25,13 @@ from pathlib import Path
 
 import cv2
 from lightning.pytorch import Callback, LightningModule, Trainer
+from lightning.pytorch.callbacks import ModelSummary
+from lightning.pytorch.utilities.model_summary import summarize
+from lightning.pytorch.utilities.model_summary.model_summary import get_human_readable_count
+from lightning.pytorch.utilities.rank_zero import rank_zero_info
 
-from hilmd.data.datamodule import _ClipDataModule
-from hilmd.data.frames import find_video
+from hilmd.data.clips import load_hr_frame
 from hilmd.evaluation.render import draw_prediction, save_prediction_grid
-
-VIDEO_EXT = {".mp4", ".avi", ".gif", ".mov", ".mkv", ".webm", ".m4v"}
-IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp"}
-PLACEHOLDER_ANSWER = "unknown."  # predict batches carry no answer; generation reads the prompt only
-
-
-def _frames_of(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXT and not p.name.startswith("flow_"))
-
-
-def discover_clips(path: str | Path) -> list[dict]:
-    """The clips under ``path`` as ClipDataset samples (keyframe / video / frames)."""
-    path = Path(path).expanduser()
-    if not path.exists():
-        raise FileNotFoundError(f"{path} does not exist")
-
-    def one(p: Path) -> dict | None:
-        if p.is_file() and p.suffix.lower() in VIDEO_EXT:
-            return {"video": p, "keyframe": None, "frames": None, "name": p.stem, "source": str(p)}
-        if p.is_dir():
-            video = find_video(p)
-            keys = sorted(p.glob("frame_*.png"))
-            if video is not None:
-                return {"video": video, "keyframe": keys[-1] if keys else None, "frames": None,
-                        "name": p.name, "source": str(p)}
-            frames = _frames_of(p)
-            if len(frames) >= 1:
-                return {"video": None, "keyframe": None, "frames": frames, "name": p.name, "source": str(p)}
-        return None
-
-    found = one(path)
-    clips = [found] if found is not None else [c for c in (one(q) for q in sorted(path.iterdir())) if c]
-    if not clips:
-        raise ValueError(f"{path}: no clip found (a video file, a folder of frames, or a folder of clips)")
-    return [{**c, "id": k, "image_id": c["source"], "caption": PLACEHOLDER_ANSWER, "box": None}
-            for k, c in enumerate(clips)]
-
-
-class ClipFolderDataModule(_ClipDataModule):
-    """Predict-only DataModule over clips on disk (see the module docstring)."""
-
-    has_box = False
-
-    def __init__(self, path: str, video_size: int = 224, num_frames: int = 5, hr_size: int = 1000,
-                 hr_frame: str = "last", num_hr_frames: int = 1, batch_size: int = 1, num_workers: int = 0,
-                 prompt: str | None = None):
-        super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
-                         "error", prompt=prompt, shuffle=False)
-        self.path = path
-
-    def load_split(self, split: str, skipped) -> list[dict]:
-        return discover_clips(self.path)
-
-    def setup(self, stage: str | None = None) -> None:
-        super().setup("predict")
-
-    def samples(self) -> list[dict]:
-        return self.datasets["test"].samples
-
-
-def load_hr_frame(sample: dict):
-    """The full-resolution frame the box refers to: the keyframe, else the clip's last frame."""
-    for key in ("keyframe", "image"):  # DRAMA keyframe; Shikra-RD's still image
-        if sample.get(key) is not None:
-            return cv2.imread(str(sample[key]), cv2.IMREAD_COLOR)
-    if sample.get("frames"):
-        return cv2.imread(str(sample["frames"][-1]), cv2.IMREAD_COLOR)
-    cap = cv2.VideoCapture(str(sample["video"]))
-    last = None
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        last = frame
-    cap.release()
-    if last is None:
-        raise OSError(f"could not decode {sample['video']}")
-    return last
 
 
 class PredictionWriter(Callback):
@@ -202,3 +126,63 @@ class PredictionPictures(Callback):
             # line up with its scores
             lg.experiment.log({f"{stage}/pictures": images, f"{stage}/predictions": table,
                                "trainer/global_step": trainer.global_step})
+
+
+def _table(cols: list[tuple[str, list[str]]]) -> str:
+    widths = [max([len(h)] + [len(v) for v in vals]) for h, vals in cols]
+    rows = [" | ".join(h.ljust(w) for (h, _), w in zip(cols, widths))]
+    rows.append("-" * len(rows[0]))
+    for i in range(len(cols[0][1]) if cols else 0):
+        rows.append(" | ".join(vals[i].ljust(w) for (_, vals), w in zip(cols, widths)))
+    return "\n".join(rows)
+
+
+def part_modes(pl_module) -> dict[str, str]:
+    """``train`` | ``eval`` | ``mixed`` per part: the modes of the modules that own the part's parameters."""
+    part_of = getattr(pl_module, "_part", None)
+    if part_of is None:
+        return {}
+    modules = dict(pl_module.named_modules())
+    seen: dict[str, set[bool]] = {}
+    for name, _ in pl_module.named_parameters():
+        owner = modules.get(name.rpartition(".")[0], pl_module)
+        seen.setdefault(part_of(name), set()).add(owner.training)
+    return {p: "mixed" if len(m) > 1 else ("train" if m.pop() else "eval") for p, m in seen.items()}
+
+
+def parts_table(pl_module) -> str:
+    counts = {k: v for k, v in pl_module.parameter_counts().items() if k != "all"}
+    modes = part_modes(pl_module)
+    names = list(counts)
+    cols = [("Part", names),
+            ("Trainable", [get_human_readable_count(counts[n]["trainable"]) for n in names]),
+            ("Frozen", [get_human_readable_count(counts[n]["total"] - counts[n]["trainable"]) for n in names]),
+            ("Mode", [modes.get(n, "?") for n in names])]
+    return _table(cols)
+
+
+def summary_text(pl_module, max_depth: int = 1) -> str:
+    s = summarize(pl_module, max_depth=max_depth)
+    cols = [(h, [str(v) for v in vals]) for h, vals in s._get_summary_data() if h != "FLOPs"]
+    modes = s.total_training_modes
+    lines = [_table(cols),
+             f"{get_human_readable_count(s.trainable_parameters):<10} Trainable params",
+             f"{get_human_readable_count(s.total_parameters - s.trainable_parameters):<10} Non-trainable params",
+             f"{get_human_readable_count(s.total_parameters):<10} Total params",
+             f"{s.model_size:<10,.3f} Total estimated model params size (MB)",
+             f"{modes['train']:<10} Modules in train mode",
+             f"{modes['eval']:<10} Modules in eval mode"]
+    if hasattr(pl_module, "parameter_counts"):
+        lines += ["", parts_table(pl_module)]
+    return "\n".join(lines)
+
+
+class PartsSummary(ModelSummary):
+    """Lightning's ``ModelSummary`` without its FLOPs column, with the model's parts (module docstring)."""
+
+    text: str | None = None   # the last summary printed
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        if self._max_depth and trainer.is_global_zero:
+            self.text = summary_text(pl_module, self._max_depth)
+            rank_zero_info("\n" + self.text)

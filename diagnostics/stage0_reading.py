@@ -1,6 +1,6 @@
 """Does the stage-0 LM read its image slot? Caption accuracy, part by part, on held-out stage-0 clips.
 
-    python benchmarks/stage0_reading.py [--artifacts artifacts/tiny-v3] [--clips 150] [--seed 4242] [--render 512x320]
+    python -m diagnostics.stage0_reading [--artifacts artifacts/tiny-v3] [--clips 150] [--seed 4242] [--render 512x320]
 
 Renders a stage-0 world the LM never saw (another seed), and lets the frozen stage-0 LM write the
 ROLISP caption of each clip greedily, with three things in its image slot:

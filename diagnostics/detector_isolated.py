@@ -1,6 +1,6 @@
 """The detector taken apart: the HRS encoder + query-aware detector alone, on the tiny benchmark.
 
-``python benchmarks/detector_isolated.py [--steps 300] [--hr 192] [--query text|llm_mean|llm_eos|detr]
+``python -m diagnostics.detector_isolated [--steps 300] [--hr 192] [--query text|llm_mean|llm_eos|detr]
 [--reference] [--giou 2] [--encoder hrs_resnet|none] [--hr-frame last|first|middle] [--lr 2e-3] [--seed 0]``
 
 No LLM generation, no caption loss: the query is the reference caption (``text``: a bag of learned

@@ -1,18 +1,18 @@
 """One training step of the full HiLMD at the paper's shapes, random weights: time and peak memory per phase.
 
-    python benchmarks/paper_step.py                         # CPU: OPT-1.3B shapes for Vicuna-7B, 1000² HR frame
-    python benchmarks/paper_step.py --device cuda           # GPU: Vicuna-7B shapes, HR frame at 224² and 1000²
+    python -m diagnostics.paper_step                         # CPU: OPT-1.3B shapes for Vicuna-7B, 1000² HR frame
+    python -m diagnostics.paper_step --device cuda           # GPU: Vicuna-7B shapes, HR frame at 224² and 1000²
         [--llm opt-1.3b|vicuna-7b] [--models hilmd baseline] [--resolutions 224 1000] [--steps 2]
         [--dtype bf16|fp32] [--attn eager|sdpa] [--out results/paper_step.json]
 
 The model is ``hilmd.model.HiLMD`` built from ``configs/hilmd.yaml`` + ``configs/data/drama.yaml`` +
 ``configs/scale/paper.yaml`` (the rows of ``sweeps/resolution.yaml``: ``hilmd`` = 5 x 224² video +
 one R² HR frame; ``baseline`` = the 5-frame video at R², no spatial stream), its weights paths
-rewritten into the releases' configs by ``hilmd.meta`` (EVA-CLIP ViT-g/14, BLIP-2 Q-Former, the LLM
+rewritten into the releases' configs by ``hilmd.profiling.meta`` (EVA-CLIP ViT-g/14, BLIP-2 Q-Former, the LLM
 of ``--llm``), constructed directly on ``--device`` with random weights: frozen parts in ``--dtype``
 (bf16 where the CPU has native bf16, AVX512-BF16 / AMX), trainable parameters in fp32, the forward
 under bf16 autocast (bf16-mixed, as the paper scale trains). Batch 1 from
-``hilmd.meta.example_batch`` (the prompt and a ROLISP answer through the model's text processor).
+``hilmd.profiling.meta.example_batch`` (the prompt and a ROLISP answer through the model's text processor).
 
 Phases: ``build`` (construction + casts), then per step ``forward`` (``HiLMD.forward``: caption and
 detector losses), ``backward``, ``optimizer`` (AdamW over the trainable parameters, HiLMD's two
@@ -108,7 +108,7 @@ class Peak:
 
 def config_args(scale: str, kind: str, resolution: int, llm: str) -> list[str]:
     """The CLI arguments of the row (as ``hilmd.profile`` builds them) with ``llm``'s weights path."""
-    from hilmd.profile import row_overrides
+    from hilmd.profiling.resolution import row_overrides
 
     args = ["fit", "--config", "configs/hilmd.yaml", "--config", "configs/data/drama.yaml",
             "--config", f"configs/scale/{scale}.yaml"]
@@ -123,7 +123,7 @@ def config_args(scale: str, kind: str, resolution: int, llm: str) -> list[str]:
 
 def build(scale: str, kind: str, resolution: int, llm: str, device: str, dtype: torch.dtype, attn: str):
     """-> (model with random weights on ``device``, a training batch, the resolved data settings)."""
-    from hilmd.meta import build_meta, example_batch
+    from hilmd.profiling.meta import build_meta, example_batch
     from hilmd.sweeps.check import resolve
 
     config = resolve(config_args(scale, kind, resolution, llm), REPO)

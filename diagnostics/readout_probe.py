@@ -1,6 +1,6 @@
 """Where does a trained run lose what its clips show? Linear probes along the caption pathway.
 
-``python benchmarks/readout_probe.py RUN_DIR [RUN_DIR ...] [--label suggestion|object|scenario|risk]
+``python -m diagnostics.readout_probe RUN_DIR [RUN_DIR ...] [--label suggestion|object|scenario|risk]
 [--steps 400] [--seed 0] [--no-captions] [--by-row]``
 
 RUN_DIR is a CLI run directory (``config.yaml`` + ``checkpoints/final.ckpt``; every sweep cell is

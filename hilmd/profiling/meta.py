@@ -209,7 +209,7 @@ def architecture_of(path: str, group: str, field_name: str = "pretrained") -> Ar
         arch = ARCHITECTURES.get(m.group(1))
         if arch is None:
             raise UnknownWeights(
-                f"no known architecture for ${{{m.group(1)}}}; add it to hilmd.meta.ARCHITECTURES"
+                f"no known architecture for ${{{m.group(1)}}}; add it to hilmd.profiling.meta.ARCHITECTURES"
             )
         if arch.group != group:
             raise UnknownWeights(

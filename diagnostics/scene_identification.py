@@ -1,6 +1,6 @@
 """How much of the scene does each visual stream carry? Scenario classification on the tiny benchmark.
 
-``python benchmarks/scene_identification.py [--stream clip|video|hrs|pixels] [--train probe|st|finetune]
+``python -m diagnostics.scene_identification [--stream clip|video|hrs|pixels] [--train probe|st|finetune]
 [--label scenario|risk|object|suggestion] [--steps 400] [--seed 0] [--data data/synthetic_tiny]
 [--clip artifacts/tiny-v3/clip_vision]``
 

@@ -1,6 +1,6 @@
 """Is each part of a run's generated captions right? (``hilmd.evaluation.parts``)
 
-``python benchmarks/caption_accuracy.py RUN_DIR [RUN_DIR ...] [--references FILE] [--by-row]``
+``python -m diagnostics.caption_accuracy RUN_DIR [RUN_DIR ...] [--references FILE] [--by-row]``
 
 RUN_DIR is a CLI run directory with ``test_predictions.json`` (every sweep cell is one); the
 reference captions are the run's own test split (``config.yaml``'s ``rolisp_dir``, else
