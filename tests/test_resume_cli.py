@@ -5,7 +5,6 @@ same trainable weights, bit for bit, and the same metrics.csv as the uninterrupt
 from __future__ import annotations
 
 import csv
-
 import os
 import subprocess
 import sys

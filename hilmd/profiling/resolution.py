@@ -56,7 +56,7 @@ MEMORY_METHOD = (
 
 
 # -- the real model at paper size ------------------------------------------------------------------------
-REPO = Path(__file__).resolve().parents[1]  # the configs are the checkout's (not $HILMD_HOME's)
+REPO = Path(__file__).resolve().parents[2]  # the configs are the checkout's (not $HILMD_HOME's)
 PAPER_CONFIGS = ("configs/hilmd.yaml", "configs/data/drama.yaml", "configs/scale/paper.yaml")
 VIDEO_SIZE = 224
 #: ``--text visual``: the LLM reads the visual tokens, a bos and a one-word answer only
