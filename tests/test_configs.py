@@ -9,10 +9,25 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_paper_scale_trains_like_the_ddp_trainer_config():
-    paper = yaml.safe_load((ROOT / "configs/scale/paper.yaml").read_text())["trainer"]
-    ddp = yaml.safe_load((ROOT / "configs/trainer/ddp.yaml").read_text())["trainer"]
-    assert paper == ddp
+def test_paper_scale_composes_the_ddp_trainer_config():
+    """configs/scale/paper.yaml names configs/trainer/ddp.yaml for its trainer (no copy), and the CLI
+    resolves it to that file's settings."""
+    paper = yaml.safe_load((ROOT / "configs/scale/paper.yaml").read_text())
+    assert paper["trainer"] == "../trainer/ddp.yaml"
+    ddp = yaml.safe_load((ROOT / "configs/trainer/ddp.yaml").read_text())
+    assert ddp["devices"] == 8 and ddp["max_epochs"] == 10 and "trainer" not in ddp
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "hilmd.cli", "fit", "--config", "configs/hilmd.yaml", "--config",
+                          "configs/data/drama.yaml", "--config", "configs/scale/paper.yaml", "--print_config"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    trainer = yaml.safe_load(out.stdout)["trainer"]
+    for key in ("devices", "max_epochs", "precision", "accelerator", "use_distributed_sampler"):
+        assert trainer[key] == ddp[key], key
+    assert trainer["strategy"]["class_path"] == ddp["strategy"]["class_path"]
+    assert [c["class_path"] for c in trainer["callbacks"]] == [c["class_path"] for c in ddp["callbacks"]]
 
 
 def test_scale_overlays_for_other_data_families_switch_the_data_module():

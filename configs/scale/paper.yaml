@@ -9,29 +9,5 @@ data:
     hr_size: 1000
     batch_size: 8
     num_workers: 8
-# The trainer is configs/trainer/ddp.yaml's (tests/test_configs.py keeps the two equal).
-trainer:
-  # The paper gives no training length. 10 epochs = 1,860 optimizer steps at the global batch of 64
-  # over the 11,872 training clips; the cosine schedule spans them (docs/paper_scale.md says why).
-  max_epochs: 10
-  accelerator: gpu
-  devices: 8
-  num_nodes: 1
-  precision: bf16-mixed
-  accumulate_grad_batches: 1
-  sync_batchnorm: false               # the HRS encoder's BatchNorm sees the per-GPU batch
-  use_distributed_sampler: true
-  strategy:
-    class_path: hilmd.scaleout.HiLMDDDPStrategy
-    init_args:
-      find_unused_parameters: false
-  callbacks:
-    - class_path: hilmd.scaleout.GlobalBatch
-      init_args:
-        global_batch: 64
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args:
-        every_n_train_steps: 500
-        save_last: true
-        save_top_k: -1
-        filename: "{epoch}-{step}"
+# The trainer: configs/trainer/ddp.yaml, composed (the path is relative to this file).
+trainer: ../trainer/ddp.yaml
