@@ -103,9 +103,8 @@ def test_trainer_configs_instantiate(name):
 
     from hilmd.scaleout import GlobalBatch, HiLMDDDPStrategy, HiLMDFSDPStrategy
 
-    cfg = yaml.safe_load((Path(__file__).parents[1] / "configs" / "trainer" / f"{name}.yaml").read_text())[
-        "trainer"
-    ]
+    # the trainer group's own fields (`--trainer configs/trainer/<name>.yaml`)
+    cfg = yaml.safe_load((Path(__file__).parents[1] / "configs" / "trainer" / f"{name}.yaml").read_text())
     if name != "default":
         assert cfg["precision"] == "bf16-mixed"
     cfg.update(accelerator="cpu", devices=1 if name == "default" else 2)  # no GPU here
