@@ -352,13 +352,16 @@ def size_torch_threads(num_workers: int) -> int:
     """Torch threads of the main process = the cores the data loader's workers leave (each worker
     runs one torch thread, which is DataLoader's own setting, and one OpenCV thread). One worker and
     two torch threads on 2 cores oversubscribe them (measured: the loader took 40 ms a clip instead of
-    11). ``$OMP_NUM_THREADS`` set by the user wins."""
+    11)), but never fewer than 2: with cached frames the workers idle after the first epoch, and one
+    torch thread halved the tiny scale's training speed here (0.54 s a step against 0.26 s on 2 cores,
+    a whole ablation-adapters cell 197 s against ~115 s), so on 2 cores the default stays.
+    ``$OMP_NUM_THREADS`` set by the user wins."""
     import torch
 
     if os.environ.get("OMP_NUM_THREADS"):
         return torch.get_num_threads()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    threads = min(torch.get_num_threads(), max(1, cores - int(num_workers or 0)))
+    threads = min(torch.get_num_threads(), max(2, cores - int(num_workers or 0)))
     torch.set_num_threads(threads)
     return threads
 

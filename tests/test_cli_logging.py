@@ -51,7 +51,7 @@ def test_torch_threads_leave_the_workers_their_cores(monkeypatch):
         monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(4)), raising=False)
         torch.set_num_threads(4)
         assert size_torch_threads(1) == 3 == torch.get_num_threads()
-        assert size_torch_threads(8) == 1 == torch.get_num_threads()
+        assert size_torch_threads(8) == 2 == torch.get_num_threads()   # never below 2 (training speed)
         monkeypatch.setenv("OMP_NUM_THREADS", "2")
         torch.set_num_threads(4)
         assert size_torch_threads(1) == 4              # the user's setting wins
