@@ -362,7 +362,11 @@ def size_torch_threads(num_workers: int) -> int:
         return torch.get_num_threads()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     threads = min(torch.get_num_threads(), max(2, cores - int(num_workers or 0)))
-    torch.set_num_threads(threads)
+    if threads != torch.get_num_threads():
+        # Only when it changes: set_num_threads also sets MKL's and OpenMP's pools, whose own default
+        # here is not torch's count, and that alone moves the last bits of every matmul (measured: the
+        # tiny cells' step-10 loss 6.6256 instead of 6.6454 with torch.get_num_threads() == 2 both ways).
+        torch.set_num_threads(threads)
     return threads
 
 

@@ -59,6 +59,25 @@ def test_torch_threads_leave_the_workers_their_cores(monkeypatch):
         torch.set_num_threads(before)
 
 
+def test_torch_threads_untouched_when_the_count_stays(monkeypatch):
+    # torch.set_num_threads(n) with n already torch's count still moved the tiny cells' numbers
+    # (docs/log.md, 2026-12-16): the recorded 2-core runs never called it, so it is not called then.
+    before = torch.get_num_threads()
+    calls = []
+    try:
+        monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(2)), raising=False)
+        torch.set_num_threads(2)
+        monkeypatch.setattr(torch, "set_num_threads", lambda n: calls.append(n))
+        assert size_torch_threads(1) == 2 and calls == []
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+        monkeypatch.setattr(torch, "get_num_threads", lambda: 8)
+        assert size_torch_threads(1) == 7 and calls == [7]
+    finally:
+        monkeypatch.undo()
+        torch.set_num_threads(before)
+
+
 def test_wandb_config_is_flat():
     cfg = {"data": {"class_path": "hilmd.data.DramaRolispDataModule",
                     "init_args": {"batch_size": 8, "synthetic": {"clips": 24}, "prompt": None}},
