@@ -1,6 +1,8 @@
-# tab:joint: detection and captioning trained jointly (Eq. 6) or independently.
+# tab:joint: detection and captioning trained jointly (Eq. 6) or independently: two separately
+# trained models, one per task (caption_only, detection_only); the table's "independent" row takes
+# the captions of the one and the boxes of the other (sweeps/ablation-joint.paper.yaml).
 name: ablation-joint
-description: "HiLM-D tab:joint: independent vs joint training"
+description: "HiLM-D tab:joint: independent (a caption model and a detection model) vs joint training"
 method: grid
 metric:
   name: test/miou
@@ -9,7 +11,7 @@ parameters:
   model.init_args.vision.st_adapter:
     value: false
   model.init_args.loss.mode:
-    values: [independent, joint]
+    values: [caption_only, detection_only, joint]
 command:
   - ${env}
   - python

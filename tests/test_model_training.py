@@ -1,5 +1,7 @@
 """Trainable / frozen declaration, gradients, one optimisation step, parameter counts per axis."""
 
+import re
+
 import pytest
 import torch
 from model_helpers import perturb_zero_init, tiny_batch, tiny_model
@@ -81,24 +83,125 @@ def test_text_decoder_trains_fully_from_scratch():
     assert counts["llm"]["trainable"] == counts["llm"]["total"] > 0
 
 
-def test_independent_mode_stops_detector_gradients_at_its_inputs():
-    batch = None
-    grads = {}
-    for mode in ("joint", "independent"):
-        model = tiny_model(loss={"mode": mode, "lambda_det": 1.0})
-        perturb_zero_init(model)
-        batch = batch or tiny_batch(model)
+def _grads_after_backward(model, batch):
+    model.train()
+    losses, det_out = model(batch)
+    losses["loss"].backward()
+    return losses, det_out
+
+
+def _assert_exactly_the_trainable_get_gradients(model):
+    """Every trainable parameter in the graph with a gradient (DDP runs without the unused-parameter
+    search), none of the frozen ones. ``llm.added.embed``: the <image> row, overwritten by Z_v, gets 0."""
+    for name, p in model.named_parameters():
+        if p.requires_grad:
+            assert p.grad is not None, f"trainable {name} is not in the objective's graph"
+            assert name == "llm.added.embed" or p.grad.abs().sum() > 0, f"no gradient for trainable {name}"
+        else:
+            assert p.grad is None, f"frozen {name} got a gradient"
+
+
+def test_caption_only_trains_on_the_caption_loss_alone_and_never_runs_the_detector():
+    model = tiny_model(loss={"mode": "caption_only", "lambda_det": 1.0},
+                       optim={"lr_mllm": 1e-3, "lr_spatial": 1e-3, "max_steps": 10})
+    perturb_zero_init(model)
+    batch = tiny_batch(model)
+    init = {n: p.detach().clone() for n, p in model.detector.named_parameters()}
+    opt, losses = _step(model, batch)
+    assert set(losses) == {"loss", "loss_cap"} and torch.equal(losses["loss"], losses["loss_cap"])
+    assert model.criterion.weights()["loss_box"] == 0.0
+    det = [(n, p) for n, p in model.named_parameters() if n.startswith("detector.")]
+    assert det and all(not p.requires_grad and p.grad is None for _, p in det)
+    assert not any(n.startswith("detector.") for g in model.trainable_parameter_groups().values() for n, _ in g)
+    # the spatial stream still learns, from L_cap through the P-Adapters
+    assert model.vision.p_adapters is not None
+    for prefix in ("spatial_encoder.", "vision.p_adapters.", "projection."):
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for n, p in model.named_parameters()
+                   if n.startswith(prefix)), prefix
+    _assert_exactly_the_trainable_get_gradients(model)
+    opt.step()
+    assert all(torch.equal(p, init[n]) for n, p in model.detector.named_parameters())   # stays at init
+    model.eval()
+    preds = model.generate(batch)   # the same eval path: boxes from the untrained head
+    assert all(p["boxes"] is not None and len(p["boxes"]) == 4 for p in preds)
+
+
+def test_detection_only_total_is_lambda_det_times_the_detector_loss():
+    lam = 3.0
+    model = tiny_model(loss={"mode": "detection_only", "lambda_det": lam, "giou_weight": 0.5})
+    perturb_zero_init(model)
+    losses, det_out = _grads_after_backward(model, tiny_batch(model))
+    assert det_out is not None and model.criterion.weights()["loss_cap"] == 0.0
+    l_det = losses["loss_act"] + losses["loss_box"] + 0.5 * losses["loss_giou"]
+    assert float(losses["loss"].detach()) == pytest.approx(lam * float(l_det.detach()), rel=1e-6)
+    assert float(losses["loss_cap"]) > 0 and not losses["loss_cap"].requires_grad   # logged, detached
+    # L_det reaches the projection, the spatial stream (HRS encoder, P-Adapters) and the detector
+    for name in ("projection.proj.weight", "spatial_encoder.proj.0.weight", "detector.box_head.layers.0.weight"):
+        assert dict(model.named_parameters())[name].grad.abs().sum() > 0, name
+    assert any(n.startswith("vision.p_adapters.") and p.grad.abs().sum() > 0 for n, p in model.named_parameters())
+    _assert_exactly_the_trainable_get_gradients(model)
+
+
+def test_joint_total_is_the_caption_loss_plus_lambda_det_times_the_detector_loss():
+    model = tiny_model(loss={"mode": "joint", "lambda_det": 3.0})
+    perturb_zero_init(model)
+    losses, _ = _grads_after_backward(model, tiny_batch(model))
+    want = losses["loss_cap"] + 3.0 * (losses["loss_act"] + losses["loss_box"])
+    assert float(losses["loss"].detach()) == pytest.approx(float(want.detach()), rel=1e-6)
+    assert losses["loss_cap"].requires_grad
+    _assert_exactly_the_trainable_get_gradients(model)
+
+
+TEXT_DECODER = {"kind": "text_decoder", "config": {"model_type": "llama", "hidden_size": 64, "intermediate_size": 128,
+                                                   "num_hidden_layers": 2, "num_attention_heads": 4,
+                                                   "num_key_value_heads": 4}}
+
+
+@pytest.mark.parametrize("mode, overrides, frozen_parts", [
+    ("caption_only", {"spatial": {"num_p_adapters": 0}}, {"detector", "hrs_encoder"}),   # I feeds only the detector
+    ("detection_only", {"detector": {"type": "detr"}}, {"projection", "st_adapters", "p_adapters"}),  # no H
+    ("detection_only", {"detector": {"type": "mlp"}}, set()),
+    ("detection_only", {"llm": {"training": "lora", "lora_dropout": 0.0}}, set()),
+    ("detection_only", {"llm": TEXT_DECODER}, set()),   # the output head alone (below)
+], ids=["caption_only-no-P", "detection_only-detr", "detection_only-mlp", "detection_only-lora",
+        "detection_only-text_decoder"])
+def test_each_task_freezes_what_its_objective_cannot_reach(mode, overrides, frozen_parts):
+    model = tiny_model(loss={"mode": mode}, **overrides)
+    perturb_zero_init(model)
+    _grads_after_backward(model, tiny_batch(model))
+    counts = model.parameter_counts()
+    for part in frozen_parts:
+        assert counts[part]["trainable"] == 0 < counts[part]["total"], part
+    _assert_exactly_the_trainable_get_gradients(model)
+    if overrides.get("llm", {}).get("kind") == "text_decoder":   # H is read before the output head
+        head = {n for n, p in model.named_parameters() if "lm_head" in n or n == "llm.added.head"}
+        assert head and all(not p.requires_grad for n, p in model.named_parameters() if n in head)
+        assert counts["llm"]["trainable"] > 0
+    if "hrs_encoder" in frozen_parts:   # frozen: its BatchNorm statistics stay the initial ones too
         model.train()
-        losses, _ = model(batch)
-        (losses["loss_box"] + losses["loss_act"]).backward()
-        grads[mode] = {n: p.grad for n, p in model.named_parameters() if p.requires_grad}
-    # joint: L_det reaches the spatial stream and the projection; independent: only the detector head
-    assert grads["joint"]["projection.proj.weight"].abs().sum() > 0
-    assert grads["joint"]["spatial_encoder.proj.0.weight"].abs().sum() > 0
-    for n, g in grads["independent"].items():
-        if not n.startswith("detector."):
-            assert g is None or g.abs().sum() == 0, n
-    assert grads["independent"]["detector.box_head.layers.0.weight"].abs().sum() > 0
+        assert not model.spatial_encoder.training
+
+
+@pytest.mark.parametrize("mode", ["caption_only", "detection_only"])
+@pytest.mark.parametrize("det", ["llm_numeric", "llm_vocab"])
+def test_a_task_alone_needs_a_detector_head(mode, det):
+    with pytest.raises(ValueError, match=rf"loss.mode {mode}: detector.type {det} writes its boxes as text"):
+        tiny_model(loss={"mode": mode}, detector={"type": det})
+
+
+def test_loss_mode_weights():
+    from hilmd.model.loss import Criterion
+
+    terms = ("loss_act", "loss_box")
+    assert Criterion(2.0, "joint", 0.0, terms).weights() == {"loss_cap": 1.0, "loss_act": 2.0, "loss_box": 2.0}
+    assert Criterion(2.0, "caption_only", 0.0, terms).weights() == {"loss_cap": 1.0, "loss_act": 0.0, "loss_box": 0.0}
+    assert Criterion(2.0, "detection_only", 0.0, terms).weights() == {"loss_cap": 0.0, "loss_act": 2.0, "loss_box": 2.0}
+    nan = torch.tensor(float("nan"))   # a task turned off stays out of the sum, even when NaN
+    out = Criterion(2.0, "detection_only", 0.0, terms)({"loss_cap": nan, "loss_act": torch.tensor(1.0),
+                                                        "loss_box": torch.tensor(0.5)})
+    assert float(out["loss"]) == 3.0
+    with pytest.raises(ValueError, match=re.escape("joint | caption_only | detection_only, got 'independent'")):
+        Criterion(2.0, "independent")
 
 
 def test_parameter_counts_follow_the_axes():

@@ -81,6 +81,22 @@ def _llm_dtype_ok(model, value) -> bool:
     return model.llm.model.get_input_embeddings().weight.dtype == (getattr(torch, value) if value else torch.float32)
 
 
+def _loss_mode_ok(model, value) -> bool:
+    """joint: both tasks weighted, the detector trains; caption_only: L_cap alone, the detector frozen
+    (never run in training); detection_only: L_det alone (L_cap weighted 0), the detector trains."""
+    w, c = model.criterion.weights(), model.criterion
+    det = [p.requires_grad for n, p in model.named_parameters() if n.startswith("detector.")]
+    det_w = [v for k, v in w.items() if k != "loss_cap"]
+    if c.mode != value or model.detector is None or not det:
+        return False
+    return {
+        "joint": lambda: w["loss_cap"] == 1.0 and all(v > 0 for v in det_w) and all(det),
+        "caption_only": lambda: w["loss_cap"] == 1.0 and not any(det_w) and not any(det) and not c.trains_detector,
+        "detection_only": lambda: w["loss_cap"] == 0.0 and all(v > 0 for v in det_w) and all(det)
+        and not c.trains_caption,
+    }[value]()
+
+
 def _p_adapters(model) -> dict:
     return dict(model.vision.p_adapters or {})
 
@@ -103,7 +119,7 @@ CHECKS = {
         not _llm_trainable(m) or all("lora_" not in n for n in _llm_trainable(m)) if v == "frozen"
         else bool(_llm_trainable(m)) and all("lora_" in n or n.startswith("llm.added.") for n in _llm_trainable(m))
     ),
-    "model.init_args.loss.mode": lambda m, d, v: m.criterion.detach_detector_inputs == (v == "independent"),
+    "model.init_args.loss.mode": lambda m, d, v: _loss_mode_ok(m, v),
     "model.init_args.vision.st_adapter": lambda m, d, v: (m.vision.st_adapters is not None) == v,
     "model.init_args.vision.input_size": lambda m, d, v: m.vision.image_size == v,
     "data.init_args.hr_frame": lambda m, d, v: d.loader.hr_frame == v,

@@ -12,7 +12,8 @@ Reading order (one training step, ``forward``):
    reads [Z_v, Z_t, answer] with teacher forcing -> L_cap on the answer tokens.
 5. Detector (``detector.py``, Eq. 4-5): H = the last-layer hidden state at one token queries I
    (or Z_v without an HRS encoder) -> per-scale boxes and scores -> L_act + L_box.
-6. Loss (``loss.py``, Eq. 6): L = L_cap + lambda_det (L_act + L_box).
+6. Loss (``loss.py``, Eq. 6): L = L_cap + lambda_det (L_act + L_box); ``loss.mode`` caption_only /
+   detection_only keeps one task (Table joint's "independent" row: two models, one per task).
 
 Which token is "the last token" H (``detector.token``): by default ``answer_end``, the answer's
 final token (its eos). In training (teacher forcing) that is the eos of the reference answer; at
@@ -203,6 +204,10 @@ class HiLMD(L.LightningModule):
                 self.detector_source = detector_source(detector.source, self.spatial_encoder is not None)
                 dims = [spatial.dim] * spatial.num_scales if self.detector_source == "hrs" else [llm_dim]
             self.detector = det_spec.build(detector, llm_dim, dims, giou)
+        if loss.mode != "joint" and self.detector is None:
+            raise ValueError(f"loss.mode {loss.mode}: detector.type {detector.type} writes its boxes as text in the "
+                             "LLM's answer, so detection and captioning are one output and cannot be trained as "
+                             "separate tasks (use a detector head: query_aware, detr or mlp)")
         terms = self.detector.loss_terms if self.detector is not None else ()
         self.criterion = Criterion(loss.lambda_det, loss.mode, loss.giou_weight, terms)
 
@@ -213,6 +218,8 @@ class HiLMD(L.LightningModule):
     # =========================================================================================
     def _param_group(self, name: str) -> str | None:
         """The optimizer group of a parameter ('mllm' | 'spatial'), or None when it is frozen."""
+        if not self._objective_reaches(name):
+            return None
         if name.startswith("spatial_encoder.") or name.startswith("vision.p_adapters."):
             return "spatial"
         if name.startswith("detector."):
@@ -234,6 +241,49 @@ class HiLMD(L.LightningModule):
             return None
         raise KeyError(f"parameter {name!r} is not declared trainable or frozen")
 
+    def _objective_reaches(self, name: str) -> bool:
+        """Whether the gradient of ``loss.mode``'s objective can reach parameter ``name`` (the parts
+        it cannot reach are frozen, so that every trainable parameter gets a gradient: DDP runs
+        without the unused-parameter search). ``joint``: every part this method is asked about.
+
+        ``caption_only`` (L_cap): not the detector (never run in training), not the HRS encoder
+        without P-Adapters (it feeds only the detector). ``detection_only`` (L_det): the detector;
+        what produced H (the LLM, Z_v, so the projection, the adapters and, through the
+        P-Adapters, the HRS encoder) when the head reads H; Z_v's makers when it attends Z_v; the
+        HRS encoder when it attends I; never the LLM's output head (L_cap's alone: H is read before it).
+        """
+        c = self.criterion
+        if c.mode == "joint":
+            return True
+        det = self.detector
+        det_on = c.trains_detector and det is not None
+        feats = det.uses_features if det_on else False
+        query = det.uses_query if det_on else False
+        reaches_zv = c.trains_caption or query or (feats and self.detector_source == "visual_tokens")
+        if name.startswith("detector."):
+            return det_on
+        if name.startswith("spatial_encoder."):
+            return (reaches_zv and self.vision.p_adapters is not None) or (feats and self.detector_source == "hrs")
+        if name.startswith(("vision.", "projection.")):
+            return reaches_zv
+        if name.startswith("llm."):
+            if name in self._output_head_names():
+                return c.trains_caption
+            return c.trains_caption or query
+        return True
+
+    def _output_head_names(self) -> set[str]:
+        """The parameters of the LLM's output head (the added tokens' rows included) that the input
+        embeddings do not share: the ones only L_cap reaches."""
+        if getattr(self, "_head_names", None) is None:
+            model = self.llm.model
+            ids = {id(p) for p in model.get_output_embeddings().parameters()}
+            if self.llm.added is not None:
+                ids.add(id(self.llm.added.head))
+            ids -= {id(p) for p in model.get_input_embeddings().parameters()}
+            self._head_names = {f"llm.{n}" for n, p in self.llm.named_parameters() if id(p) in ids}
+        return self._head_names
+
     def _declare_trainable(self) -> None:
         for name, p in self.named_parameters():
             p.requires_grad_(self._param_group(name) is not None)
@@ -251,6 +301,9 @@ class HiLMD(L.LightningModule):
         mods: list[nn.Module] = [self.vision.vit, *self.projection.frozen_modules()]
         if self.llm.training_mode != "full":
             mods.append(self.llm.model)
+        for m in (self.spatial_encoder, self.detector):   # frozen by loss.mode (_objective_reaches)
+            if m is not None and not any(p.requires_grad for p in m.parameters()):
+                mods.append(m)   # (BatchNorm statistics of a frozen HRS encoder stay its initial ones)
         return mods
 
     def train(self, mode: bool = True):
@@ -383,9 +436,6 @@ class HiLMD(L.LightningModule):
 
     def _run_detector(self, h: torch.Tensor | None, feats: list[torch.Tensor] | None,
                       positions: list[torch.Tensor] | None) -> dict:
-        if self.criterion.detach_detector_inputs:
-            h = h.detach() if h is not None else None
-            feats = [f.detach() for f in feats] if feats is not None else None
         if h is None:
             h = torch.zeros(feats[0].shape[0], self.llm.dim, device=feats[0].device)
         feats = [f.float() for f in feats] if feats is not None else None
@@ -393,15 +443,18 @@ class HiLMD(L.LightningModule):
 
     def forward(self, batch: dict, visual: tuple | None = None) -> tuple[dict[str, torch.Tensor], dict | None]:
         """One teacher-forced pass -> (named losses, detector outputs). ``visual``: ``encode_visual(batch)``
-        when the caller has it already (evaluation encodes each clip once)."""
+        when the caller has it already (evaluation encodes each clip once). Under ``loss.mode:
+        caption_only`` the detector does not run here (outputs None); ``generate`` still runs it."""
         input_ids, labels, attn = batch["input_ids"], batch["labels"], batch["attention_mask"]
         check_labels(labels, input_ids, self.text_processor.image_token_id)
         z_v, scales = visual if visual is not None else self.encode_visual(batch)
         emb = self.embed_with_visual(input_ids, z_v)
         out = self.llm(emb, attn)
-        losses = {"loss_cap": Criterion.caption_loss(out.logits, labels)}
+        # detection_only: L_cap is not in the objective, kept (detached) for the log
+        logits = out.logits if self.criterion.trains_caption else out.logits.detach()
+        losses = {"loss_cap": Criterion.caption_loss(logits, labels)}
         det_out = None
-        if self.detector is not None:
+        if self.detector is not None and self.criterion.trains_detector:   # caption_only: never run
             h = None
             if self.detector.uses_query:
                 supervised = labels != -100

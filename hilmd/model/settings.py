@@ -107,7 +107,8 @@ class DetectorSettings:
 @dataclass
 class LossSettings:
     lambda_det: float = 2.0
-    mode: Literal["joint", "independent"] = "joint"
+    # joint (Eq. 6) | one task of Table joint's "independent" row: L_cap alone | lambda_det * L_det alone
+    mode: Literal["joint", "caption_only", "detection_only"] = "joint"
     giou_weight: float = 0.0                    # GIoU term in L_det beside the paper's L1 (0: the paper)
 
 
