@@ -104,6 +104,9 @@ def test_rows_and_grid_match_one_to_one(path):
             assert hit[r.label] == 0 and r.cell is None
         if r.delta:
             assert all(lbl in labels for lbl in r.delta)
+        if r.compose:   # two run rows' metrics, merged (load_sweep refuses anything else)
+            assert not r.run and r.cell is None
+            assert all(hit[r.compose[part]] == 1 for part in ("captions", "boxes"))
     cols = [c["key"] for c in sweep.columns]
     assert cols and len(cols) == len(set(cols))
     for r in sweep.rows:
@@ -234,7 +237,9 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
             value = value * col.get("paper_scale", 1) if isinstance(value, (int, float)) else value  # column's unit
             shown = f"{value:.{d}f}" if isinstance(value, (int, float)) else str(value)
             assert f" {shown} |" in lines[r.label], (r.label, key, shown)
-        if not r.run and not r.delta:
+        if r.compose:
+            assert "composed: captions from" in lines[r.label]
+        elif not r.run and not r.delta:
             assert "not run" in lines[r.label]
 
 

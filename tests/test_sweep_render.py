@@ -301,3 +301,105 @@ def test_resolution_figure_compute_is_ours_from_the_profile_in_the_papers_unit()
         assert not any("ours ours" in t.lower() or "Ours ours" in t for t in legend)
     finally:
         plt.close(fig)
+
+
+# -- composed rows (compose: Table joint's "independent" = a caption model and a detection model) ------
+def _task_runs():
+    """Two seeds of each task model, the detection model's in the other order (paired by seed)."""
+    cap = [{"bleu4": 50.0, "cider": 90.0, "miou": 1.0, "iou_s": 0.5, "n_no_box": 7, "_seed": 0, "_wall_time_s": 100.0},
+           {"bleu4": 52.0, "cider": 92.0, "miou": 2.0, "iou_s": 0.5, "n_no_box": 7, "_seed": 1, "_wall_time_s": 110.0}]
+    det = [{"bleu4": 6.0, "cider": 1.0, "miou": 62.0, "iou_s": 40.0, "n_no_box": 0, "_seed": 1, "_wall_time_s": 20.0},
+           {"bleu4": 5.0, "cider": 1.0, "miou": 60.0, "iou_s": 30.0, "n_no_box": 0, "_seed": 0, "_wall_time_s": 10.0}]
+    return {"caption task": cap, "detection task": det, "joint": [{"bleu4": 55.0, "miou": 58.0, "_seed": 0}]}
+
+
+def test_composed_row_takes_captions_from_one_row_and_boxes_from_the_other_seed_by_seed():
+    from hilmd.sweeps.render import compose_runs
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-joint.yaml")
+    runs = _task_runs()
+    merged = compose_runs(runs["caption task"], runs["detection task"])
+    assert [(m["_seed"], m["bleu4"], m["cider"], m["miou"], m["iou_s"], m["n_no_box"]) for m in merged] == [
+        (0, 50.0, 90.0, 60.0, 30.0, 0), (1, 52.0, 92.0, 62.0, 40.0, 0)]
+    assert [m["_wall_time_s"] for m in merged] == [110.0, 130.0]   # the two trainings' cost
+    table = build_table(sweep, runs, "tiny")
+    rows = {r["label"]: r for r in table["rows"]}
+    ind = rows["independent"]
+    assert ind["values"]["bleu4"]["ours"] == pytest.approx(51.0)   # the caption task's
+    assert ind["values"]["miou"]["ours"] == pytest.approx(61.0)    # the detection task's
+    assert ind["values"]["avg"]["ours"] == pytest.approx((51.0 + 61.0) / 2)   # their mean, per seed
+    assert ind["values"]["avg"]["std"] == pytest.approx(math.sqrt(2))   # seeds' avg 55, 57
+    assert ind["seeds"] == 2 and ind["status"] == "composed: captions from caption task, boxes from detection task (2 seeds)"
+    assert ind["values"]["bleu4"]["paper"] == 54.3
+    # the task rows have no paper values: the ordering is over independent and joint
+    assert all(o["n"] == 2 for o in table["ordering"])
+    assert {o["key"]: o["verdict"] for o in table["ordering"]}["miou"] == "disagrees"   # 61 > 58, paper 52.5 < 60.5
+
+
+def test_composed_row_without_seeds_pairs_by_position_and_leaves_unpaired_seeds_out():
+    from hilmd.sweeps.render import compose_runs
+
+    assert compose_runs([{"bleu4": 1.0}, {"bleu4": 2.0}], [{"miou": 3.0}]) == [{"bleu4": 1.0, "miou": 3.0}]
+    assert compose_runs([{"bleu4": 1.0, "_seed": 0}], [{"miou": 3.0, "_seed": 1}]) == []
+
+
+def test_composed_row_in_the_markdown_csv_figure_and_report(tmp_path):
+    from hilmd.sweeps.render import render
+    from hilmd.sweeps.report import sweep_section
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-joint.yaml")
+    out = tmp_path / "results" / "ablation-joint"
+    render(sweep, _task_runs(), "tiny", out)
+    md = (out / "table.md").read_text()
+    assert ("| independent | 54.3 | 51.0 ± 1.4 | 52.5 | 61.0 ± 1.4 | 53.4 | 56.0 ± 1.4 | 2 | composed: captions "
+            "from caption task, boxes from detection task (2 seeds) |") in md
+    assert "| caption task | – | 51.0 ± 1.4 | – | 1.5 ± 0.7 |" in md
+    csv_line = next(ln for ln in (out / "table.csv").read_text().splitlines() if ln.startswith(",independent,"))
+    assert ",54.3,51.0,1.4142,52.5,61.0,1.4142,53.4,56.0,1.4142" in csv_line
+    assert (out / "table.png").stat().st_size > 1000 and not (out / "table.png.error.txt").exists()
+    (out / "sweep.json").write_text('{"sweep": "ablation-joint", "scale": "tiny", "seeds": [0, 1]}')
+    assert "| independent | 54.3 | 51.0 ± 1.4 |" in sweep_section("ablation-joint", tmp_path / "results", tmp_path / "docs")
+
+
+def test_composed_row_from_a_wandb_sweep(tmp_path):
+    from hilmd.sweeps.cli import main
+
+    def run(mode, seed, b4, miou):
+        return SimpleNamespace(name=f"{mode}-{seed}", state="finished",
+                               config={"model.init_args.vision.st_adapter": False,
+                                       "model.init_args.loss.mode": mode, "seed_everything": seed},
+                               summary={"test/bleu4": b4, "test/miou": miou})
+
+    api = _FakeApi([run("caption_only", 0, 50.0, 1.0), run("detection_only", 0, 5.0, 60.0),
+                    run("caption_only", 1, 52.0, 2.0), run("detection_only", 1, 6.0, 62.0),
+                    run("joint", 0, 55.0, 58.0)])
+    assert main(["table", str(ROOT / "sweeps" / "ablation-joint.yaml"), "--out", str(tmp_path),
+                 "--from-wandb", "me/hilmd/joint"], wandb_api=api) == 0
+    md = (tmp_path / "ablation-joint" / "table.md").read_text()
+    assert "| independent | 54.3 | 51.0 ± 1.4 | 52.5 | 61.0 ± 1.4 | 53.4 | 56.0 ± 1.4 | 2 | composed:" in md
+    assert "| joint | 56.3 | 55.0 | 60.5 | 58.0 | 58.4 | 56.5 | 1 |" in md
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (("boxes: detection task", "boxes: detection tsk"), r"compose boxes: 'detection tsk' is not a row of the table"),
+    (("captions: caption task", "captions: independent"), r"compose captions: row 'independent' is not run"),
+    (("compose: {captions: caption task, boxes: detection task}",
+      "compose: {captions: caption task, boxes: detection task}\n    cell: {model.init_args.loss.mode: joint}"),
+     r"a compose row is not run itself: it has no cell"),
+    (("boxes: detection task}", "detection: detection task}"), r"compose must be a mapping with exactly"),
+    (("boxes: detection task}", "boxes: caption task}"), r"compose names one row for both captions and boxes"),
+])
+def test_compose_rows_must_name_run_rows_of_the_table(tmp_path, edit, expect):
+    import re as _re
+    import shutil
+
+    from hilmd.sweeps.spec import SweepError
+
+    for name in ("ablation-joint.yaml", "ablation-joint.paper.yaml"):
+        shutil.copy(ROOT / "sweeps" / name, tmp_path / name)
+    paper = tmp_path / "ablation-joint.paper.yaml"
+    text = paper.read_text()
+    assert edit[0] in text
+    paper.write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(SweepError, match=_re.escape(f"{paper}: row 'independent': ") + expect):
+        load_sweep(tmp_path / "ablation-joint.yaml", root=ROOT)

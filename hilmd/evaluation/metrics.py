@@ -12,6 +12,7 @@ from .detection import DEFAULT_SIZE_BINS, box_iou, check_size_bins, detection_me
 __all__ = [
     "compute_metrics", "normalize_annotations", "match_predictions", "CaptionScorer", "SpiceConfig",
     "DEFAULT_SIZE_BINS", "DEFAULT_METRICS", "METRIC_GROUPS", "box_iou", "resolve_metrics",
+    "BOX_KEYS", "CAPTION_KEYS", "task_of_key",
 ]
 
 # Metric groups a caller may name, and the keys each one writes.
@@ -33,6 +34,17 @@ ALIASES = {
     "caption_parts": "parts",
 }
 DEFAULT_METRICS = ("bleu", "meteor", "rouge_l", "cider", "iou", "parts")
+# Which task a metrics key scores: the boxes (the iou group, the predictions without a box, the size
+# bins the IoUs are binned by) or the captions (every other group: they all read the caption). A
+# row composed of two separately trained models (Table joint's "independent": a sweep paper file's
+# ``compose``) takes each task's keys from the model trained for it (``task_of_key``).
+BOX_KEYS: tuple[str, ...] = (*METRIC_GROUPS["iou"], "n_no_box", "size_bins")
+CAPTION_KEYS: tuple[str, ...] = tuple(k for g, keys in METRIC_GROUPS.items() if g != "iou" for k in keys)
+
+
+def task_of_key(key: str) -> str | None:
+    """``boxes`` | ``captions`` for a metrics key of one task, None for the others (``n``, ``metrics``...)."""
+    return "boxes" if key in BOX_KEYS else "captions" if key in CAPTION_KEYS else None
 CAPTIONS = ("bleu", "meteor", "rouge_l", "cider")
 
 

@@ -4,7 +4,10 @@
 One line per paper row (in the paper's order; grid points that are no paper row follow), our metric
 (mean ± std over seeds) beside the paper's for every column of the paper's table, the scale and the
 size-bin setting. Under it, per metric, Kendall's tau-b between the paper's and our values over the
-rows that have both: does our run order the rows as the paper does?
+rows that have both: does our run order the rows as the paper does? A difference row (``delta``)
+is ours A - B and stays out of the ordering; a composed row (``compose``: Table joint's
+"independent", two separately trained models) is merged seed by seed from two run rows
+(``compose_runs``) and then counts as any row.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from hilmd.evaluation.metrics import BOX_KEYS
 from hilmd.sweeps.spec import Sweep
 from hilmd.sweeps.stats import is_constant, kendall_tau_b, mean_std
 
@@ -31,6 +35,44 @@ def our_value(metrics: dict[str, Any], key: str) -> float | None:
         if all(p is not None for p in parts):
             return sum(parts) / len(parts)
     return None
+
+
+# a composed row is two trainings: its cost is the sum of the two (peak memory: the larger)
+_COMPOSED_SUM = ("_wall_time_s", "_trainable_m")
+_COMPOSED_MAX = ("_peak_rss_mib", "_peak_rss_gib")
+
+
+def compose_runs(captions: list[dict], boxes: list[dict]) -> list[dict]:
+    """The metrics of a ``compose`` row, seed by seed: every key of the caption model's metrics but
+    the box keys (``hilmd.evaluation.metrics.BOX_KEYS``), and the box keys of the detection model's.
+    Runs are paired by ``_seed`` (a seed one side lacks is left out), by position when a run has none."""
+    if all(m.get("_seed") is not None for m in captions + boxes):
+        by_seed = {m["_seed"]: m for m in boxes}
+        pairs = [(c, by_seed[c["_seed"]]) for c in captions if c["_seed"] in by_seed]
+    else:
+        pairs = list(zip(captions, boxes))
+    out = []
+    for c, b in pairs:
+        merged = {k: v for k, v in c.items() if k not in BOX_KEYS}
+        merged.update({k: b[k] for k in BOX_KEYS if k in b})
+        for keys, how in ((_COMPOSED_SUM, sum), (_COMPOSED_MAX, max)):
+            for k in keys:
+                vals = [_num(m.get(k)) for m in (c, b)]
+                if all(v is not None for v in vals):
+                    merged[k] = how(vals)
+                else:
+                    merged.pop(k, None)
+        out.append(merged)
+    return out
+
+
+def with_composed(sweep: Sweep, results: dict[str, list[dict]]) -> dict[str, list[dict]]:
+    """``results`` with the runs of every ``compose`` row of ``sweep`` (``compose_runs``)."""
+    out = dict(results)
+    for r in sweep.rows:
+        if r.compose:
+            out[r.label] = compose_runs(results.get(r.compose["captions"], []), results.get(r.compose["boxes"], []))
+    return out
 
 
 def _num(v: Any) -> float | None:
@@ -85,6 +127,7 @@ def build_table(
 ) -> dict:
     """The table as data: rows with paper and our values per column, and the ordering check."""
     failures = failures or {}
+    results = with_composed(sweep, results)
     columns = sweep.columns
     labels = [r.label for r in sweep.rows]
     extra = [lbl for lbl in results if lbl not in labels]
@@ -112,6 +155,9 @@ def build_table(
         }
         if r is not None and r.delta:
             entry["status"] = f"difference: {r.delta[0]} minus {r.delta[1]}"
+        elif r is not None and r.compose:
+            entry["status"] = (f"composed: captions from {r.compose['captions']}, boxes from {r.compose['boxes']} "
+                               f"({len(runs)} seed{'s' if len(runs) != 1 else ''})")
         elif r is not None and not r.run:
             entry["status"] = "not run (system not built here)"
         elif runs:

@@ -35,6 +35,10 @@ The paper file (``sweeps/<name>.paper.yaml``) holds the table as printed::
         cell: {model.init_args.spatial.num_p_adapters: 1}    # grid values that make this row
         paper: {bleu4: 55.4, miou: 52.6, avg: 54.0}
       - {label: LLaVA-1.5, run: false, paper: {...}}          # a system the project does not build
+      - {label: BLIP-2 above, delta: [BLIP-2 + SPS, BLIP-2], paper: {...}}   # a printed difference A - B
+      - label: independent          # not run: two run rows' metrics merged per seed (tab:joint)
+        compose: {captions: caption task, boxes: detection task}
+        paper: {...}
     scale_values:                  # optional: paper value -> value at a smaller scale
       tiny: {data.init_args.hr_size: {1000: 256, 400: 128}}   # a mapping value as a key: '{"depths": [3, 4]}'
 
@@ -190,6 +194,9 @@ class Row:
     x: float | None = None  # a figure's abscissa (``plot: {kind: line}``)
     series: str | None = None  # a figure's curve
     delta: list[str] | None = None  # a printed difference row: [row A, row B] = A - B
+    # a row of two separately trained models, not run itself: {captions: row A, boxes: row B} takes,
+    # seed by seed, the caption metrics of A and the box metrics of B (hilmd.evaluation.metrics.BOX_KEYS)
+    compose: dict[str, str] | None = None
     typo: str | None = None  # a misprinted label, transcribed as printed
     inconsistent: list[str] = field(default_factory=list)  # printed numbers that do not add up (e.g. avg)
 
@@ -422,12 +429,14 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
             x=r.get("x"),
             series=r.get("series"),
             delta=r.get("delta"),
+            compose=r.get("compose"),
             typo=r.get("typo"),
             inconsistent=list(r.get("inconsistent") or []),
         )
         for r in paper.get("rows", [])
     ]
     labels = {r.label for r in rows}
+    check_composed(rows, paper.get("rows", []), paper_path)
     for i, f in enumerate(paper.get("findings") or []):
         missing = [k for k in ("claim", "better", "worse", "metrics") if k not in f]
         unknown = [f[k] for k in ("better", "worse") if k in f and f[k] not in labels]
@@ -438,6 +447,33 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
                              + "expected claim, better, worse (row labels) and metrics (a list)")
     base_configs, flags = parse_command(config["command"])
     return Sweep(name, path, root, config, paper, rows, base_configs, flags, scale_suffix(config["command"]))
+
+
+COMPOSE_PARTS = ("captions", "boxes")
+
+
+def check_composed(rows: list[Row], raw: list[dict], paper_path: Path) -> None:
+    """A ``compose`` row names, for each of ``captions`` and ``boxes``, another row that is run (a
+    cell of the grid), and has no cell of its own; else a ``SweepError`` naming the file and the row."""
+    by_label = {r.label: r for r in rows}
+    for r, spec in zip(rows, raw):
+        if r.compose is None:
+            continue
+        where = f"{paper_path}: row {r.label!r}"
+        if not isinstance(r.compose, dict) or set(r.compose) != set(COMPOSE_PARTS):
+            raise SweepError(f"{where}: compose must be a mapping with exactly {list(COMPOSE_PARTS)} "
+                             f"(the row whose captions, the row whose boxes), got {r.compose!r}")
+        if spec.get("cell") is not None or r.delta:
+            raise SweepError(f"{where}: a compose row is not run itself: it has no cell (and no delta)")
+        for part in COMPOSE_PARTS:
+            src = by_label.get(str(r.compose[part]))
+            if src is None:
+                raise SweepError(f"{where}: compose {part}: {r.compose[part]!r} is not a row of the table")
+            if not src.run or src.compose or src.delta:
+                raise SweepError(f"{where}: compose {part}: row {src.label!r} is not run (a compose row "
+                                 "takes the metrics of rows that are cells of the grid)")
+        if r.compose["captions"] == r.compose["boxes"]:
+            raise SweepError(f"{where}: compose names one row for both captions and boxes")
 
 
 def scale_suffix(command: list) -> str:
