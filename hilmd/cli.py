@@ -48,7 +48,7 @@ from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint  # 
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI, SaveConfigCallback  # noqa: E402
 from lightning.pytorch.loggers import CSVLogger, WandbLogger  # noqa: E402
 
-from hilmd.runinfo import run_info  # noqa: E402
+from hilmd.runinfo import parameter_split, run_info  # noqa: E402
 
 RUN_DIR_ENV = "HILMD_RUN_DIR"
 
@@ -131,16 +131,7 @@ def parameter_counts(module: LightningModule) -> dict[str, int]:
         counts = dict(module.parameter_counts())
     else:
         counts = {}
-    seen: set[int] = set()
-    trainable = frozen = 0
-    for p in module.parameters():
-        if id(p) in seen:
-            continue
-        seen.add(id(p))
-        if p.requires_grad:
-            trainable += p.numel()
-        else:
-            frozen += p.numel()
+    trainable, frozen = parameter_split(module)
     counts.setdefault("trainable", trainable)
     counts.setdefault("frozen", frozen)
     return counts

@@ -55,3 +55,16 @@ def run_info(**extra) -> dict:
     }
     info.update(extra)
     return info
+
+
+def parameter_split(model) -> tuple[int, int]:
+    """(trainable, frozen) parameters of a module, each tensor once (tied weights count once)."""
+    seen, trainable, frozen = set(), 0, 0
+    for p in model.parameters():
+        if id(p) not in seen:
+            seen.add(id(p))
+            if p.requires_grad:
+                trainable += p.numel()
+            else:
+                frozen += p.numel()
+    return trainable, frozen

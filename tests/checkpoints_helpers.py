@@ -128,6 +128,17 @@ def video_llama_checkpoint(s=TINY, seed=3, meta=False, audio=True) -> dict:
 # -- reference forwards, written from the releases' source (not from transformers) ----------------------
 
 
+def release_files(folder) -> dict:
+    """The four LAVIS-layout release files, tiny, under their release names in ``folder``."""
+    paths = {"eva": folder / "eva_vit_g.pth", "stage1": folder / "blip2_pretrained_flant5xxl.pth",
+             "minigpt4": folder / "pretrained_minigpt4.pth", "video": folder / "finetune-vicuna7b-v2.pth"}
+    torch.save(eva_vit_state(), paths["eva"])
+    torch.save(blip2_stage1_checkpoint(), paths["stage1"])
+    torch.save(minigpt4_checkpoint(), paths["minigpt4"])
+    torch.save(video_llama_checkpoint(), paths["video"])
+    return paths
+
+
 def lavis_vit_forward(eva: dict, ln_vision: dict, pixels, layers: int, heads: int, block_eps=1e-6,
                       ln_eps=1e-5, apply_ln_vision=True):
     """EVA ViT (eva_vit.py ``VisionTransformer.forward_features``) then BLIP-2's ``ln_vision``."""

@@ -9,6 +9,7 @@ from checkpoints_helpers import (
     blip2_stage1_checkpoint,
     eva_vit_state,
     minigpt4_checkpoint,
+    release_files,
     video_llama_checkpoint,
 )
 
@@ -21,13 +22,7 @@ ARCH_ARGS = ["--vit-layers", "2", "--vit-heads", "4", "--qformer-heads", "4"]
 
 @pytest.fixture
 def files(tmp_path):
-    paths = {"eva": tmp_path / "eva_vit_g.pth", "stage1": tmp_path / "blip2_pretrained_flant5xxl.pth",
-             "minigpt4": tmp_path / "pretrained_minigpt4.pth", "video": tmp_path / "finetune-vicuna7b-v2.pth"}
-    torch.save(eva_vit_state(), paths["eva"])
-    torch.save(blip2_stage1_checkpoint(), paths["stage1"])
-    torch.save(minigpt4_checkpoint(), paths["minigpt4"])
-    torch.save(video_llama_checkpoint(), paths["video"])
-    return paths
+    return release_files(tmp_path)
 
 
 def _minigpt4(files, out, **override):

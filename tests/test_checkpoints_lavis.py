@@ -18,6 +18,7 @@ from checkpoints_helpers import (
     lavis_qformer_forward,
     lavis_vit_forward,
     minigpt4_checkpoint,
+    release_files,
     video_llama_checkpoint,
 )
 from safetensors.torch import load_file
@@ -33,13 +34,7 @@ ARCH = {"vit_layers": 2, "vit_heads": 4, "qformer_heads": 4}
 
 @pytest.fixture
 def files(tmp_path):
-    paths = {"eva": tmp_path / "eva_vit_g.pth", "stage1": tmp_path / "blip2_pretrained_flant5xxl.pth",
-             "minigpt4": tmp_path / "pretrained_minigpt4.pth", "video": tmp_path / "finetune-vicuna7b-v2.pth"}
-    torch.save(eva_vit_state(), paths["eva"])
-    torch.save(blip2_stage1_checkpoint(), paths["stage1"])
-    torch.save(minigpt4_checkpoint(), paths["minigpt4"])
-    torch.save(video_llama_checkpoint(), paths["video"])
-    return paths
+    return release_files(tmp_path)
 
 
 def _convert_minigpt4(files, out, **kw):

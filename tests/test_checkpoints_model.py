@@ -12,6 +12,7 @@ from checkpoints_helpers import (
     blip2_stage1_checkpoint,
     eva_vit_state,
     minigpt4_checkpoint,
+    release_files,
     video_llama_checkpoint,
 )
 from test_checkpoints_hf import blip2_folder, instructblip_folder  # noqa: F401 (fixtures)
@@ -26,13 +27,7 @@ LLM = {"config": {"model_type": "llama", "hidden_size": REL["llm"], "intermediat
 
 @pytest.fixture
 def files(tmp_path):
-    paths = {"eva": tmp_path / "eva_vit_g.pth", "stage1": tmp_path / "blip2_pretrained_flant5xxl.pth",
-             "minigpt4": tmp_path / "prerained_minigpt4_7b.pth", "video": tmp_path / "finetune-vicuna7b-v2.pth"}
-    torch.save(eva_vit_state(), paths["eva"])
-    torch.save(blip2_stage1_checkpoint(), paths["stage1"])
-    torch.save(minigpt4_checkpoint(), paths["minigpt4"])
-    torch.save(video_llama_checkpoint(), paths["video"])
-    return paths
+    return release_files(tmp_path)
 
 
 def _model(overlay_file, **overrides):

@@ -1,9 +1,9 @@
 """Each bad input gets a clear error naming the file and the record, or a counted skip."""
 
 import json
-import shutil
 
 import pytest
+from data_helpers import raw_fixtures
 
 from hilmd.data import DramaRolispDataModule
 from hilmd.data.frames import FrameError
@@ -13,18 +13,7 @@ from hilmd.data.testing import tiny_text_processor
 SYN = {"clips": 12, "seed": 2, "width": 96, "height": 64, "frames": 5, "invalid_fraction": 0.0}
 
 
-@pytest.fixture(scope="module")
-def pristine(tmp_path_factory):
-    r = tmp_path_factory.mktemp("bad") / "raw"
-    DramaRolispDataModule(str(r), synthetic=SYN).prepare_data()
-    return r
-
-
-@pytest.fixture
-def root(pristine, tmp_path):
-    r = tmp_path / "raw"
-    shutil.copytree(pristine, r)
-    return r
+pristine, root = raw_fixtures(SYN, "bad")
 
 
 def _dm(root, mode="error"):

@@ -5,9 +5,9 @@ config key; load-time skips are counted per sample and written to the run's skip
 from __future__ import annotations
 
 import json
-import shutil
 
 import pytest
+from data_helpers import raw_fixtures
 
 from hilmd.data import DramaRolispDataModule, ShikraRDDataModule
 from hilmd.data.drama import DramaFormatError, build_rolisp
@@ -18,18 +18,7 @@ from hilmd.data.testing import tiny_text_processor
 SYN = {"clips": 12, "seed": 2, "width": 96, "height": 64, "frames": 6, "invalid_fraction": 0.0}
 
 
-@pytest.fixture(scope="module")
-def pristine(tmp_path_factory):
-    r = tmp_path_factory.mktemp("integrity") / "raw"
-    DramaRolispDataModule(str(r), synthetic=SYN).prepare_data()
-    return r
-
-
-@pytest.fixture
-def root(pristine, tmp_path):
-    r = tmp_path / "raw"
-    shutil.copytree(pristine, r)
-    return r
+pristine, root = raw_fixtures(SYN, "integrity")
 
 
 def _first_train_gif(root):

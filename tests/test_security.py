@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from data_helpers import raw_fixtures
 from run_helpers import ROOT, fit_smoke
 
 from hilmd.data import DramaRolispDataModule, ShikraRDDataModule, TrajectoryQADataModule
@@ -89,18 +90,7 @@ def test_lightning_reads_checkpoints_weights_only_by_default(smoke_run, tmp_path
 SYN = {"clips": 12, "seed": 2, "width": 96, "height": 64, "frames": 6, "invalid_fraction": 0.0}
 
 
-@pytest.fixture(scope="module")
-def pristine(tmp_path_factory):
-    r = tmp_path_factory.mktemp("paths") / "raw"
-    DramaRolispDataModule(str(r), synthetic=SYN).prepare_data()
-    return r
-
-
-@pytest.fixture
-def root(pristine, tmp_path):
-    r = tmp_path / "raw"
-    shutil.copytree(pristine, r)
-    return r
+pristine, root = raw_fixtures(SYN, "paths")
 
 
 def test_annotation_image_id_cannot_leave_the_root(root, tmp_path):

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import torch
 
-from .common import CheckpointError, Namespace, Part, Rule, Source, build_state, expected_state
+from .common import CheckpointError, Namespace, Part, Report, Rule, Source, build_state, expected_state
 
 VIT = "visual_encoder."
 LN_VISION_EPS = 1e-5  # BLIP-2's ln_vision: torch's LayerNorm default
@@ -305,11 +305,23 @@ def llm_hidden_size(llm: str | None, proj_out: int, proj_file: str) -> dict:
                     "copied": False}}
 
 
-def image_parts(names: Namespace, report, used: set[str], home, eva_file: str, qformer_file: str,
+def image_tower(eva_vit: Source, qformer: Source, release: Source, kind: str, flag: str, owner: Callable[[str], str],
                 vit_layers: int | None, vit_heads: int | None, qformer_heads: int | None):
-    """The ViT (``vision/``) and the image Q-Former's config and state, shared by MiniGPT-4 and
-    Video-LLaMA (both build BLIP-2's image tower the same way)."""
+    """BLIP-2's image tower as MiniGPT-4 and Video-LLaMA both build it: the EVA ViT file, BLIP-2's
+    stage-1 Q-Former file and the release's own checkpoint (``kind``, given as ``flag``; ``owner``
+    names the flag a key comes from) merged in LAVIS's load order, then the ViT (``vision/``) and the
+    image Q-Former's config and state. Returns (report, names, home, used, vision, qcfg, qstate)."""
     from transformers import Blip2QFormerModel, Blip2VisionModel
+
+    expect_kind(eva_vit, "eva_vit")
+    expect_kind(qformer, "blip2_stage1")
+    expect_kind(release, kind)
+    report = Report()
+    names, notes = merge([eva_vit, qformer, release], {"--eva-vit": VIT})
+    report.notes += notes
+    home = home_of({"--eva-vit": eva_vit, "--qformer": qformer, flag: release}, owner)
+    used: set[str] = set()
+    eva_file, qformer_file = str(eva_vit.path), str(qformer.path)
 
     vcfg = vision_config(names, eva_file, vit_layers, vit_heads)
     vstate = build_state("vision", expected_state(Blip2VisionModel, vcfg), vision_rule, names, report, used, home)
@@ -324,4 +336,4 @@ def image_parts(names: Namespace, report, used: set[str], home, eva_file: str, q
         f"post_layernorm (BLIP-2's ln_vision) runs with the blocks' eps {VIT_EPS:g} instead of ln_vision's "
         f"{LN_VISION_EPS:g}: transformers has one layer_norm_eps for both (as in the Hugging Face BLIP-2 releases)")
     vision = Part("vision", Blip2VisionModel, vcfg, vstate)
-    return vision, qcfg, qstate
+    return report, names, home, used, vision, qcfg, qstate

@@ -13,16 +13,13 @@ from pathlib import Path
 
 from transformers import Blip2QFormerModel
 
-from .common import Part, Plan, Report, Source, classify_leftovers
+from .common import Part, Plan, Source, classify_leftovers
 from .lavis import (
     STAGE1_HEADS,
     STAGE2_LLM,
     VIT,
-    expect_kind,
-    home_of,
-    image_parts,
+    image_tower,
     llm_hidden_size,
-    merge,
     projection_state,
     qformer_text_reason,
     vit_block_reason,
@@ -40,16 +37,8 @@ def _owner(key: str) -> str:
 def plan_minigpt4(eva_vit: Source, qformer: Source, minigpt4: Source, llm: str | None = None,
                   vit_layers: int | None = None, vit_heads: int | None = None,
                   qformer_heads: int | None = None) -> Plan:
-    expect_kind(eva_vit, "eva_vit")
-    expect_kind(qformer, "blip2_stage1")
-    expect_kind(minigpt4, "minigpt4")
-    report = Report()
-    names, notes = merge([eva_vit, qformer, minigpt4], {"--eva-vit": VIT})
-    report.notes += notes
-    home = home_of({"--eva-vit": eva_vit, "--qformer": qformer, "--minigpt4": minigpt4}, _owner)
-    used: set[str] = set()
-    vision, qcfg, qstate = image_parts(names, report, used, home, str(eva_vit.path), str(qformer.path),
-                                       vit_layers, vit_heads, qformer_heads)
+    report, names, home, used, vision, qcfg, qstate = image_tower(
+        eva_vit, qformer, minigpt4, "minigpt4", "--minigpt4", _owner, vit_layers, vit_heads, qformer_heads)
     nq = names["query_tokens"][1].shape[1]
     llm_dim = names["llama_proj.weight"][1].shape[0]
     proj = projection_state("projection", names, {

@@ -20,7 +20,6 @@ from .common import (
     CheckpointError,
     Part,
     Plan,
-    Report,
     Source,
     build_state,
     classify_leftovers,
@@ -30,11 +29,8 @@ from .lavis import (
     STAGE1_HEADS,
     STAGE2_LLM,
     VIT,
-    expect_kind,
-    home_of,
-    image_parts,
+    image_tower,
     llm_hidden_size,
-    merge,
     projection_state,
     qformer_config,
     qformer_rule,
@@ -56,16 +52,8 @@ def _owner(key: str) -> str:
 def plan_video_llama(eva_vit: Source, qformer: Source, video_llama: Source, llm: str | None = None,
                      vit_layers: int | None = None, vit_heads: int | None = None,
                      qformer_heads: int | None = None) -> Plan:
-    expect_kind(eva_vit, "eva_vit")
-    expect_kind(qformer, "blip2_stage1")
-    expect_kind(video_llama, "video_llama")
-    report = Report()
-    names, notes = merge([eva_vit, qformer, video_llama], {"--eva-vit": VIT})
-    report.notes += notes
-    home = home_of({"--eva-vit": eva_vit, "--qformer": qformer, "--video-llama": video_llama}, _owner)
-    used: set[str] = set()
-    vision, qcfg, qstate = image_parts(names, report, used, home, str(eva_vit.path), str(qformer.path),
-                                       vit_layers, vit_heads, qformer_heads)
+    report, names, home, used, vision, qcfg, qstate = image_tower(
+        eva_vit, qformer, video_llama, "video_llama", "--video-llama", _owner, vit_layers, vit_heads, qformer_heads)
     nq = names["query_tokens"][1].shape[1]
     image_proj = projection_state("projection", names, {
         "query_tokens": ("query_tokens", (1, nq, qcfg.hidden_size))}, report, used, home)

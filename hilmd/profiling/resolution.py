@@ -35,6 +35,7 @@ from pathlib import Path
 import torch
 
 from hilmd.profiling.flops import Counting, count_flops, module_total
+from hilmd.runinfo import parameter_split
 
 # -- the paper's numbers (Fig. compare, Table training, §3.2) -------------------------------------
 PAPER_FLOPS_1E10 = {"baseline": {224: 156.9, 1000: 2040.2}}
@@ -202,19 +203,6 @@ def saved_activation_bytes(fn: Callable[[], object], exclude: list[torch.Tensor]
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         fn()
     return sum(s.nbytes() for s in storages.values())
-
-
-def parameter_split(model) -> tuple[int, int]:
-    """(trainable, frozen) parameters, each tensor once."""
-    seen, trainable, frozen = set(), 0, 0
-    for p in model.parameters():
-        if id(p) not in seen:
-            seen.add(id(p))
-            if p.requires_grad:
-                trainable += p.numel()
-            else:
-                frozen += p.numel()
-    return trainable, frozen
 
 
 def memory_estimate(model, batch) -> dict[str, float]:

@@ -35,6 +35,7 @@ from typing import Any
 
 import torch
 
+from hilmd.runinfo import parameter_split
 from hilmd.sweeps.spec import Cell, Sweep
 
 GROUPS = (
@@ -275,7 +276,7 @@ def check_config(config: dict[str, Any], label: str = "", cache: dict | None = N
             raise ConfigError(f"{type(err).__name__}: {err}", _key_in(str(err)) or _group_of(err)) from None
         from hilmd.profiling.resolution import memory_estimate
 
-        trainable, frozen = _count(model)
+        trainable, frozen = parameter_split(model)
         half = sorted(
             {
                 n
@@ -310,19 +311,6 @@ def _owner_key(param: str) -> str:
     if param.startswith("llm."):
         return "model.init_args.llm.dtype"
     return "model.init_args." + param.split(".")[0]
-
-
-def _count(model) -> tuple[int, int]:
-    seen, trainable, frozen = set(), 0, 0
-    for p in model.parameters():
-        if id(p) in seen:
-            continue
-        seen.add(id(p))
-        if p.requires_grad:
-            trainable += p.numel()
-        else:
-            frozen += p.numel()
-    return trainable, frozen
 
 
 def _batch(model, shapes: dict, batch_size: int) -> dict:
