@@ -25,7 +25,7 @@ from pathlib import Path
 
 import cv2
 from lightning.pytorch import Callback, LightningModule, Trainer
-from lightning.pytorch.callbacks import ModelSummary
+from lightning.pytorch.callbacks import ModelSummary, RichProgressBar
 from lightning.pytorch.utilities.model_summary import summarize
 from lightning.pytorch.utilities.model_summary.model_summary import get_human_readable_count
 from lightning.pytorch.utilities.rank_zero import rank_zero_info
@@ -186,3 +186,14 @@ class PartsSummary(ModelSummary):
         if self._max_depth and trainer.is_global_zero:
             self.text = summary_text(pl_module, self._max_depth)
             rank_zero_info("\n" + self.text)
+
+
+class StepsProgressBar(RichProgressBar):
+    """Lightning's rich bar, except that a run bounded by ``max_steps`` (``max_epochs`` -1, as at the
+    smoke and tiny scales) reads "Epoch 3 (300 steps)" instead of Lightning's "Epoch 3/-2"."""
+
+    def _get_train_description(self, current_epoch: int) -> str:
+        if self.trainer.max_epochs is None or self.trainer.max_epochs >= 0:
+            return super()._get_train_description(current_epoch)
+        text = f"Epoch {current_epoch} ({self.trainer.max_steps} steps)"
+        return f"{text:{len(self.validation_description)}}"

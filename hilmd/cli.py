@@ -362,14 +362,17 @@ def size_torch_threads(num_workers: int) -> int:
 
 
 def honest_summary(trainer: Trainer) -> None:
-    """Lightning's ModelSummary (FLOPs column of zeros) -> hilmd.callbacks.PartsSummary, same depth."""
-    from lightning.pytorch.callbacks import ModelSummary
+    """Lightning's ModelSummary (FLOPs column of zeros) -> hilmd.callbacks.PartsSummary, same depth;
+    its default rich bar -> hilmd.callbacks.StepsProgressBar (no "Epoch 3/-2" on a max_steps run)."""
+    from lightning.pytorch.callbacks import ModelSummary, RichProgressBar
 
-    from hilmd.callbacks import PartsSummary
+    from hilmd.callbacks import PartsSummary, StepsProgressBar
 
     for k, cb in enumerate(trainer.callbacks):
         if isinstance(cb, ModelSummary) and not isinstance(cb, PartsSummary):
             trainer.callbacks[k] = PartsSummary(max_depth=cb._max_depth)
+        elif type(cb) is RichProgressBar:   # Lightning's default bar (not one the user configured)
+            trainer.callbacks[k] = StepsProgressBar()
 
 
 def wandb_config(config: dict) -> dict:

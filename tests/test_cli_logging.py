@@ -144,10 +144,11 @@ def test_smoke_fit_logs_what_users_expect(tmp_path, monkeypatch):
                      f"--data.init_args.drama_root={tmp_path / 'data'}", "--trainer.max_steps=4",
                      "--trainer.val_check_interval=2", "--trainer.check_val_every_n_epoch=null",
                      "--trainer.enable_model_summary=true", "--model.init_args.optim.warmup_steps=2",
-                     "--wandb.mode=offline"])
+                     "--trainer.enable_progress_bar=true", "--wandb.mode=offline"])
     summaries = [cb for cb in cli.trainer.callbacks if isinstance(cb, PartsSummary)]
     assert len(summaries) == 1 and summaries[0].text and "flops" not in summaries[0].text.lower()
     assert not any(type(cb).__name__ == "ModelSummary" for cb in cli.trainer.callbacks)
+    assert type(cli.trainer.progress_bar_callback).__name__ == "StepsProgressBar"   # no "Epoch 0/-2"
     parts = summaries[0].text.split("\n\n")[1]
     assert any(line.startswith("vision ") and line.rstrip().endswith("eval") for line in parts.splitlines())
 
@@ -191,3 +192,15 @@ def test_frozen_parts_stay_in_eval_mode_while_training(tmp_path):
                         callbacks=[Probe()])
     trainer.fit(model, DataLoader([batch], batch_size=None))
     assert seen == [(False, False, True, True)] * 2
+
+
+def test_progress_bar_of_a_max_steps_run_names_no_negative_epoch():
+    from types import SimpleNamespace
+
+    from hilmd.callbacks import StepsProgressBar
+
+    bar = StepsProgressBar()
+    bar._trainer = SimpleNamespace(max_epochs=-1, max_steps=300)
+    assert bar._get_train_description(3).strip() == "Epoch 3 (300 steps)"
+    bar._trainer = SimpleNamespace(max_epochs=10, max_steps=-1)
+    assert bar._get_train_description(3).strip() == "Epoch 3/9"     # Lightning's own text otherwise
