@@ -334,6 +334,11 @@ def test_composed_row_takes_captions_from_one_row_and_boxes_from_the_other_seed_
     # the task rows have no paper values: the ordering is over independent and joint
     assert all(o["n"] == 2 for o in table["ordering"])
     assert {o["key"]: o["verdict"] for o in table["ordering"]}["miou"] == "disagrees"   # 61 > 58, paper 52.5 < 60.5
+    # each task row shows its own task only: no mIoU of the caption model's untrained head, no B4 of
+    # the detection model's captions, so no AVG for either
+    cap, det = rows["caption task"]["values"], rows["detection task"]["values"]
+    assert cap["bleu4"]["ours"] == pytest.approx(51.0) and cap["miou"]["ours"] is None and cap["avg"]["ours"] is None
+    assert det["miou"]["ours"] == pytest.approx(61.0) and det["bleu4"]["ours"] is None and det["avg"]["ours"] is None
 
 
 def test_composed_row_without_seeds_pairs_by_position_and_leaves_unpaired_seeds_out():
@@ -353,7 +358,7 @@ def test_composed_row_in_the_markdown_csv_figure_and_report(tmp_path):
     md = (out / "table.md").read_text()
     assert ("| independent | 54.3 | 51.0 ± 1.4 | 52.5 | 61.0 ± 1.4 | 53.4 | 56.0 ± 1.4 | 2 | composed: captions "
             "from caption task, boxes from detection task (2 seeds) |") in md
-    assert "| caption task | – | 51.0 ± 1.4 | – | 1.5 ± 0.7 |" in md
+    assert "| caption task | – | 51.0 ± 1.4 | – | – | – | – | 2 |" in md   # its own task only
     csv_line = next(ln for ln in (out / "table.csv").read_text().splitlines() if ln.startswith(",independent,"))
     assert ",54.3,51.0,1.4142,52.5,61.0,1.4142,53.4,56.0,1.4142" in csv_line
     assert (out / "table.png").stat().st_size > 1000 and not (out / "table.png.error.txt").exists()

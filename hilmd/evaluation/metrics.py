@@ -45,6 +45,8 @@ CAPTION_KEYS: tuple[str, ...] = tuple(k for g, keys in METRIC_GROUPS.items() if 
 def task_of_key(key: str) -> str | None:
     """``boxes`` | ``captions`` for a metrics key of one task, None for the others (``n``, ``metrics``...)."""
     return "boxes" if key in BOX_KEYS else "captions" if key in CAPTION_KEYS else None
+
+
 CAPTIONS = ("bleu", "meteor", "rouge_l", "cider")
 
 

@@ -18,7 +18,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hilmd.evaluation.metrics import BOX_KEYS
+from hilmd.evaluation.metrics import BOX_KEYS, CAPTION_KEYS
 from hilmd.sweeps.spec import Sweep
 from hilmd.sweeps.stats import is_constant, kendall_tau_b, mean_std
 
@@ -67,11 +67,17 @@ def compose_runs(captions: list[dict], boxes: list[dict]) -> list[dict]:
 
 
 def with_composed(sweep: Sweep, results: dict[str, list[dict]]) -> dict[str, list[dict]]:
-    """``results`` with the runs of every ``compose`` row of ``sweep`` (``compose_runs``)."""
+    """``results`` with the runs of every ``compose`` row of ``sweep`` (``compose_runs``), and each
+    task row it reads reduced to its own task's metrics (the caption model's boxes come from a head
+    that never trained, the detection model's captions from an LLM that never learned them: shown,
+    they would read as results)."""
     out = dict(results)
     for r in sweep.rows:
         if r.compose:
-            out[r.label] = compose_runs(results.get(r.compose["captions"], []), results.get(r.compose["boxes"], []))
+            caps, boxes = r.compose["captions"], r.compose["boxes"]
+            out[r.label] = compose_runs(results.get(caps, []), results.get(boxes, []))
+            out[caps] = [{k: v for k, v in m.items() if k not in BOX_KEYS} for m in results.get(caps, [])]
+            out[boxes] = [{k: v for k, v in m.items() if k not in CAPTION_KEYS} for m in results.get(boxes, [])]
     return out
 
 
