@@ -259,7 +259,7 @@ def test_bar_figure_marks_zeros_and_missing_values_and_one_legend_hides_nothing(
 
     sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
     labels = [r.label for r in sweep.rows]
-    results = {labels[0]: [{"bleu4": 0.0, "miou": 12.0}], labels[1]: [{"bleu4": 3.0, "miou": 0.0}],
+    results = {labels[0]: [{"bleu4": 0.0, "miou": 12.0}], labels[1]: [{"bleu4": 3.0, "miou": 0.004}],  # 0.004: 0.0 shown
                labels[3]: [{"bleu4": 5.0, "miou": 14.0}]}
     table = build_table(sweep, results, "smoke")
     fig = make_figure(table, sweep.paper.get("plot"))
@@ -268,6 +268,8 @@ def test_bar_figure_marks_zeros_and_missing_values_and_one_legend_hides_nothing(
         assert b4.get_xlabel() == "row of the table"
         assert _texts(b4).count("0") == 1 and _texts(b4).count("n/a") == 1   # row 1 is 0, row 3 not run
         assert len(b4.patches) == 4 + 3   # the paper's four bars, ours for the three rows that ran
+        miou = next(ax for ax in fig.axes if ax.get_title() == "mIoU")
+        assert _texts(miou).count("0") == 1   # 0.004 prints as 0.0 in the table: marked as a zero too
         assert not any(ax.get_legend() for ax in fig.axes)   # no legend over the bars
         assert [t.get_text() for t in fig.legends[0].get_texts()] == ["paper", "this reproduction (smoke scale)"]
     finally:

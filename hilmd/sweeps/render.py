@@ -478,8 +478,8 @@ def _bars(ax, xs: list[float], values: list[float | None], std: list[float] | No
     if present:
         handle = ax.bar([x for x, _, _ in present], [v for _, v, _ in present], 0.4,
                         yerr=[e for _, _, e in present] if std else None, color=color)
-        zeros = [x for x, v, _ in present if v == 0]
-        if zeros:   # a zero-height bar: a visible tick at 0 and the value written
+        zeros = [x for x, v, _ in present if abs(v) < 0.05]
+        if zeros:   # a bar that shows no height (the table prints 0.0): a visible tick at 0 and "0" written
             ax.plot(zeros, [0] * len(zeros), marker="_", markersize=14, mew=2.5, ls="none", color=color)
             for x in zeros:
                 ax.annotate("0", (x, 0), xytext=(0, 3), textcoords="offset points", ha="center", fontsize=6,
