@@ -34,17 +34,23 @@ rows:
     cell: {config: sweeps/rows/ablation-backbone/vit-l-pretrained.yaml}
     paper: {pretrain: "yes", memory_g: 31.2, flops: 173.9, miou: 49.1}
 scale_values:
+  # Smoke and tiny: each backbone at the shape of tiny's stage-0 substitute (hilmd.artifacts'
+  # resnet50 / vit_b recipes), ResNet-101 and ViT-L kept deeper / wider than them in the paper's
+  # proportions, so that the four backbones are four models and scratch and pretrained rows the same shape.
   smoke:
     data.init_args.hr_size: {400: 32}
-    # the ResNet rows' depths as these scales ran them before the rows set them: the overlay's
-    # [1, 1, 1, 1] (its widths were never read by a ResNetConfig)
-    model.init_args.spatial.config: {'{"depths": [3, 4, 6, 3]}': {depths: [1, 1, 1, 1]}, '{"depths": [3, 4, 23, 3]}': {depths: [1, 1, 1, 1]}}
+    model.init_args.spatial.config: &tiny_backbones
+      '{"depths": [3, 4, 6, 3]}': {embedding_size: 16, hidden_sizes: [32, 64, 128, 256], depths: [3, 4, 6, 3]}
+      '{"depths": [3, 4, 23, 3]}': {embedding_size: 16, hidden_sizes: [32, 64, 128, 256], depths: [3, 4, 23, 3]}
+      '{"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072}': {hidden_size: 128, num_hidden_layers: 4, num_attention_heads: 4, intermediate_size: 512, image_size: 64}
+      '{"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096}': {hidden_size: 160, num_hidden_layers: 8, num_attention_heads: 5, intermediate_size: 640, image_size: 64}
     model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": null, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": null, "${HILMD_VIT_L_PATH}": null}
   tiny:
     data.init_args.hr_size: {400: 96}
     model.init_args.spatial.pretrained: {"${HILMD_RESNET50_PATH}": artifacts/tiny-v3/resnet50, "${HILMD_RESNET101_PATH}": null, "${HILMD_VIT_B_PATH}": artifacts/tiny-v3/vit_b, "${HILMD_VIT_L_PATH}": null}
-    model.init_args.spatial.config: {'{"depths": [3, 4, 6, 3]}': {depths: [1, 1, 1, 1]}, '{"depths": [3, 4, 23, 3]}': {depths: [1, 1, 1, 1]}}
+    model.init_args.spatial.config: *tiny_backbones
 notes:
   - "Pretrain is printed as a cross / check mark; transcribed as no / yes."
   - "The text chooses 'ResNet50 as the backbone for efficiency', while Section 4.1 describes the default HRS encoder as a modified ResNet (7x7 stem, 64-128-256-512); this sweep covers the printed rows only."
+  - "Smoke and tiny: every backbone at the shape of stage 0's substitutes (ResNet: widths 32-256, the releases' depths [3, 4, 6, 3] / [3, 4, 23, 3]; ViT-B 4 x 128, ViT-L 8 x 160), so scratch and pretrained rows are the same model and the four backbones keep the paper's order of size."
   - "Tiny scale: stage 0 (hilmd.artifacts, artifacts/tiny-v3) pretrains ResNet-50- and ViT-B-shaped substitutes only, so the ResNet101 / ViT-L pretrained rows run from random init there (= their scratch rows). Smoke: every row is random init."

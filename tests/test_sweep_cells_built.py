@@ -38,7 +38,9 @@ def _encoder_ok(model, value) -> bool:
     if value in ("resnet50", "resnet101"):
         return isinstance(b, HFResNetBackbone) and b.model.config.depths[2] == {"resnet50": 6, "resnet101": 23}[value]
     if value in ("vit_b", "vit_l"):
-        return isinstance(b, HFViTBackbone) and b.model.config.num_hidden_layers == {"vit_b": 12, "vit_l": 24}[value]
+        # the release's depth, or at smoke / tiny the stage-0 substitute's shape (ViT-L twice ViT-B's depth)
+        layers = {"vit_b": (12, 4), "vit_l": (24, 8)}[value]
+        return isinstance(b, HFViTBackbone) and b.model.config.num_hidden_layers in layers
     raise AssertionError(f"unknown spatial.encoder {value!r}")
 
 
@@ -146,19 +148,11 @@ def _covering_cells():
 
 CELLS = _covering_cells()
 
-# Found by this test: the scale overlays' spatial.config (the HRS ResNet's widths / depths) is merged
-# into the HF ResNet's config (hilmd.model.hrs_encoder.build_backbone), so at smoke and tiny scale
-# resnet50 and resnet101 build the same backbone (depths [1, 1, 1, 1], 8.0 M parameters both).
-# Strict: these cells pass (and the marks must go) once the two differ.
-RESNET_DEPTHS = pytest.mark.xfail(
-    strict=True, reason="smoke/tiny spatial.config overrides the ResNet depths: resnet50 == resnet101")
-
 
 def _params():
     out = []
     for s, c in CELLS:
-        resnet = c.overrides.get("model.init_args.spatial.encoder") in ("resnet50", "resnet101")
-        out.append(pytest.param(s, c, id=f"{s.name}:{c.label}", marks=[RESNET_DEPTHS] if resnet else []))
+        out.append(pytest.param(s, c, id=f"{s.name}:{c.label}"))
     return out
 
 

@@ -189,3 +189,17 @@ def test_memory_grows_with_the_batch():
     )
     assert one.ok and four.ok and one.trainable == four.trainable > 0
     assert four.memory_gb > one.memory_gb
+
+
+@pytest.mark.parametrize("scale", ["smoke", "tiny"])
+def test_backbone_rows_are_four_models_and_pretrained_is_the_scratch_shape(scale):
+    """Table HRES at the small scales: ResNet-101 deeper than ResNet-50, ViT-L bigger than ViT-B
+    (the overlay once gave both ResNets depths [1, 1, 1, 1]; the scratch ViTs were the releases'
+    86M / 303M), and each pretrained row the shape of its scratch row (stage 0's substitute)."""
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-backbone.yaml")
+    got = {r.label: r for r in chk.check_sweep(sweep, scale, log=lambda *_: None)}
+    assert all(r.ok for r in got.values()), {k: r.error for k, r in got.items() if not r.ok}
+    n = {k: r.trainable for k, r in got.items()}
+    assert n["ResNet50"] < n["ResNet101"] < n["ViT-L"] and n["ViT-B"] < n["ViT-L"]
+    for name in ("ResNet50", "ResNet101", "ViT-B", "ViT-L"):
+        assert n[f"{name} pretrained"] == n[name]

@@ -2,6 +2,6 @@
 # smoke / tiny: the paper file's scale_values, the stage-0 substitute or null).
 model.init_args.spatial.encoder: vit_b
 model.init_args.spatial.pretrained: ${HILMD_VIT_B_PATH}
-# spatial.config {}: the release's shape (the builder's defaults) at every scale, not configs/hilmd.yaml's
-# widths / depths of the paper's CNN (a ViTConfig never reads them).
-model.init_args.spatial.config: {}
+# spatial.config: ViT-B's own shape (a ViTConfig never reads configs/hilmd.yaml's widths /
+# depths of the paper's CNN); the pretrained rows read their folder's. Smoke / tiny: the paper file's scale_values.
+model.init_args.spatial.config: {hidden_size: 768, num_hidden_layers: 12, num_attention_heads: 12, intermediate_size: 3072}

@@ -1,5 +1,5 @@
 # HRES = vit_l, random initialisation.
 model.init_args.spatial.encoder: vit_l
-# spatial.config {}: the release's shape (the builder's defaults) at every scale, not configs/hilmd.yaml's
-# widths / depths of the paper's CNN (a ViTConfig never reads them).
-model.init_args.spatial.config: {}
+# spatial.config: ViT-L's own shape (a ViTConfig never reads configs/hilmd.yaml's widths /
+# depths of the paper's CNN); the pretrained rows read their folder's. Smoke / tiny: the paper file's scale_values.
+model.init_args.spatial.config: {hidden_size: 1024, num_hidden_layers: 24, num_attention_heads: 16, intermediate_size: 4096}
