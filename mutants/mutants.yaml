@@ -173,3 +173,31 @@
   original: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=False))"
   replacement: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=True))"
   tests: [tests/test_checkpoints_model.py]
+
+- id: detection-only-adds-caption-loss
+  why: "loss.mode detection_only still trains on L_cap (the independent row's detection model learns captions too)"
+  file: hilmd/model/loss.py
+  original: 'return ({"loss_cap"} if not self.trains_caption else set()) | ('
+  replacement: 'return set() | ('
+  tests: [tests/test_model_training.py]
+
+- id: caption-only-runs-the-detector
+  why: "loss.mode caption_only still runs (and trains) the detector in training"
+  file: hilmd/model/hilmd.py
+  original: "if self.detector is not None and self.criterion.trains_detector:"
+  replacement: "if self.detector is not None:"
+  tests: [tests/test_model_training.py]
+
+- id: composed-row-boxes-from-the-caption-model
+  why: "Table joint's independent row takes its boxes from the caption model (whose head never trained)"
+  file: hilmd/sweeps/render.py
+  original: "merged.update({k: b[k] for k in BOX_KEYS if k in b})"
+  replacement: "merged.update({k: c[k] for k in BOX_KEYS if k in c})"
+  tests: [tests/test_sweep_render.py]
+
+- id: torch-threads-set-to-the-same-count
+  why: "torch.set_num_threads is called with the count torch already has, which moved the tiny cells' numbers"
+  file: hilmd/cli.py
+  original: "    if threads != torch.get_num_threads():"
+  replacement: "    if True:"
+  tests: [tests/test_cli_logging.py]
