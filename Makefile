@@ -33,14 +33,12 @@ test: install ## run the test suite (what .ci/run calls)
 	$(PY) -m pytest -q
 
 .PHONY: lint
-lint: install ## ruff
-	$(VENV)/bin/ruff check hilmd tests diagnostics
-	$(VENV)/bin/ruff format --check hilmd tests diagnostics
+lint: install ## ruff check (the code is wrapped by hand at 110 columns, not by ruff format)
+	$(VENV)/bin/ruff check hilmd tests diagnostics mutants
 
 .PHONY: format
-format: install ## ruff format + autofix
-	$(VENV)/bin/ruff format hilmd tests
-	$(VENV)/bin/ruff check --fix hilmd tests
+format: install ## ruff's autofixes (import order, upgrades)
+	$(VENV)/bin/ruff check --fix hilmd tests diagnostics mutants
 
 # Targets of the sweeps, stage 0 and the profile live in mk/*.mk, one file per area.
 -include $(sort $(wildcard mk/*.mk))
