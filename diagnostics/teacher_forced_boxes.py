@@ -22,12 +22,13 @@ import torch
 
 
 def teacher_forced_miou(run: Path, split: str, batches: int | None) -> float | None:
-    """None when the run has no detector head (its boxes are written as text: nothing to force)."""
+    """None when the run has no trained detector head: its boxes are written as text (nothing to
+    force), or it is Table joint's caption model (``loss.mode: caption_only``, the head never trained)."""
     from hilmd.cli import load_run
     from hilmd.model.detector import box_iou
 
     model, dm = load_run(run)
-    if model.detector is None:
+    if model.detector is None or not model.criterion.trains_detector:
         return None
     dm.setup("test" if split == "test" else "fit")
     loader = dm.test_dataloader() if split == "test" else dm.val_dataloader()
