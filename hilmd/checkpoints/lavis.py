@@ -305,12 +305,17 @@ def llm_hidden_size(llm: str | None, proj_out: int, proj_file: str) -> dict:
                     "copied": False}}
 
 
-def image_tower(eva_vit: Source, qformer: Source, release: Source, kind: str, flag: str, owner: Callable[[str], str],
+def image_tower(eva_vit: Source, qformer: Source, release: Source, kind: str, flag: str, own: tuple[str, ...],
                 vit_layers: int | None, vit_heads: int | None, qformer_heads: int | None):
     """BLIP-2's image tower as MiniGPT-4 and Video-LLaMA both build it: the EVA ViT file, BLIP-2's
-    stage-1 Q-Former file and the release's own checkpoint (``kind``, given as ``flag``; ``owner``
-    names the flag a key comes from) merged in LAVIS's load order, then the ViT (``vision/``) and the
-    image Q-Former's config and state. Returns (report, names, home, used, vision, qcfg, qstate)."""
+    stage-1 Q-Former file and the release's own checkpoint (``kind``, given as ``flag``; its keys
+    start with ``own``, the rest are the Q-Former file's) merged in LAVIS's load order, then the ViT
+    (``vision/``) and the image Q-Former's config and state.
+    Returns (report, names, home, used, vision, qcfg, qstate)."""
+
+    def owner(key: str) -> str:   # the flag that names the file a key comes from
+        return "--eva-vit" if key.startswith(VIT) else flag if key.startswith(own) else "--qformer"
+
     from transformers import Blip2QFormerModel, Blip2VisionModel
 
     expect_kind(eva_vit, "eva_vit")

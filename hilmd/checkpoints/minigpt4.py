@@ -17,7 +17,6 @@ from .common import Part, Plan, Source, classify_leftovers
 from .lavis import (
     STAGE1_HEADS,
     STAGE2_LLM,
-    VIT,
     image_tower,
     llm_hidden_size,
     projection_state,
@@ -26,19 +25,11 @@ from .lavis import (
 )
 
 
-def _owner(key: str) -> str:
-    if key.startswith(VIT):
-        return "--eva-vit"
-    if key.startswith("llama_proj."):
-        return "--minigpt4"
-    return "--qformer"
-
-
 def plan_minigpt4(eva_vit: Source, qformer: Source, minigpt4: Source, llm: str | None = None,
                   vit_layers: int | None = None, vit_heads: int | None = None,
                   qformer_heads: int | None = None) -> Plan:
     report, names, home, used, vision, qcfg, qstate = image_tower(
-        eva_vit, qformer, minigpt4, "minigpt4", "--minigpt4", _owner, vit_layers, vit_heads, qformer_heads)
+        eva_vit, qformer, minigpt4, "minigpt4", "--minigpt4", ("llama_proj.",), vit_layers, vit_heads, qformer_heads)
     nq = names["query_tokens"][1].shape[1]
     llm_dim = names["llama_proj.weight"][1].shape[0]
     proj = projection_state("projection", names, {

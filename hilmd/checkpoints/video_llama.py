@@ -28,7 +28,6 @@ from .common import (
 from .lavis import (
     STAGE1_HEADS,
     STAGE2_LLM,
-    VIT,
     image_tower,
     llm_hidden_size,
     projection_state,
@@ -41,19 +40,12 @@ from .lavis import (
 VIDEO = "video_Qformer.bert."
 
 
-def _owner(key: str) -> str:
-    if key.startswith(VIT):
-        return "--eva-vit"
-    if key.startswith(("video_", "llama_proj.")):
-        return "--video-llama"
-    return "--qformer"
-
-
 def plan_video_llama(eva_vit: Source, qformer: Source, video_llama: Source, llm: str | None = None,
                      vit_layers: int | None = None, vit_heads: int | None = None,
                      qformer_heads: int | None = None) -> Plan:
     report, names, home, used, vision, qcfg, qstate = image_tower(
-        eva_vit, qformer, video_llama, "video_llama", "--video-llama", _owner, vit_layers, vit_heads, qformer_heads)
+        eva_vit, qformer, video_llama, "video_llama", "--video-llama", ("video_", "llama_proj."),
+        vit_layers, vit_heads, qformer_heads)
     nq = names["query_tokens"][1].shape[1]
     image_proj = projection_state("projection", names, {
         "query_tokens": ("query_tokens", (1, nq, qcfg.hidden_size))}, report, used, home)
