@@ -8,17 +8,11 @@ import sys
 from pathlib import Path
 
 import yaml
+from toy_lightning import TOY
 
 from hilmd.cli import build_cli
 
 HERE = Path(__file__).resolve().parent
-
-TOY = {
-    "model": {"class_path": "toy_lightning.ToyRegression", "init_args": {"hidden": 8}},
-    "data": {"class_path": "toy_lightning.ToyData"},
-    "trainer": {"max_steps": 3, "accelerator": "cpu", "enable_progress_bar": False,
-                "enable_model_summary": False},
-}
 
 
 def _write(path: Path, data: dict) -> Path:

@@ -8,16 +8,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+from toy_lightning import TOY
 
 from hilmd.cli import build_cli, resolve_run_dir
 
 HERE = Path(__file__).resolve().parent
-TOY = {
-    "model": {"class_path": "toy_lightning.ToyRegression", "init_args": {"hidden": 8}},
-    "data": {"class_path": "toy_lightning.ToyData"},
-    "trainer": {"max_steps": 3, "accelerator": "cpu", "enable_progress_bar": False,
-                "enable_model_summary": False},
-}
 
 
 def snapshot(run: Path) -> dict[str, str]:

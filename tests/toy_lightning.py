@@ -43,3 +43,12 @@ class ToyData(LightningDataModule):
 
     def test_dataloader(self):
         return DataLoader(self.ds, batch_size=self.batch_size)
+
+
+# A CLI config of the pair: three steps on the CPU, quiet.
+TOY = {
+    "model": {"class_path": "toy_lightning.ToyRegression", "init_args": {"hidden": 8}},
+    "data": {"class_path": "toy_lightning.ToyData"},
+    "trainer": {"max_steps": 3, "accelerator": "cpu", "enable_progress_bar": False,
+                "enable_model_summary": False},
+}
