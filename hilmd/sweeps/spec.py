@@ -436,7 +436,7 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         for r in paper.get("rows", [])
     ]
     labels = {r.label for r in rows}
-    check_composed(rows, paper.get("rows", []), paper_path)
+    check_composed(rows, paper_path)
     for i, f in enumerate(paper.get("findings") or []):
         missing = [k for k in ("claim", "better", "worse", "metrics") if k not in f]
         unknown = [f[k] for k in ("better", "worse") if k in f and f[k] not in labels]
@@ -452,18 +452,18 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
 COMPOSE_PARTS = ("captions", "boxes")
 
 
-def check_composed(rows: list[Row], raw: list[dict], paper_path: Path) -> None:
+def check_composed(rows: list[Row], paper_path: Path) -> None:
     """A ``compose`` row names, for each of ``captions`` and ``boxes``, another row that is run (a
     cell of the grid), and has no cell of its own; else a ``SweepError`` naming the file and the row."""
     by_label = {r.label: r for r in rows}
-    for r, spec in zip(rows, raw):
+    for r in rows:
         if r.compose is None:
             continue
         where = f"{paper_path}: row {r.label!r}"
         if not isinstance(r.compose, dict) or set(r.compose) != set(COMPOSE_PARTS):
             raise SweepError(f"{where}: compose must be a mapping with exactly {list(COMPOSE_PARTS)} "
                              f"(the row whose captions, the row whose boxes), got {r.compose!r}")
-        if spec.get("cell") is not None or r.delta:
+        if r.cell is not None or r.delta:
             raise SweepError(f"{where}: a compose row is not run itself: it has no cell (and no delta)")
         for part in COMPOSE_PARTS:
             src = by_label.get(str(r.compose[part]))
