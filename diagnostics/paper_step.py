@@ -124,7 +124,7 @@ def config_args(scale: str, kind: str, resolution: int, llm: str) -> list[str]:
 def build(scale: str, kind: str, resolution: int, llm: str, device: str, dtype: torch.dtype, attn: str):
     """-> (model with random weights on ``device``, a training batch, the resolved data settings)."""
     from hilmd.profiling.meta import build_meta, example_batch
-    from hilmd.sweeps.check import resolve
+    from hilmd.sweeps.resolve import resolve
 
     config = resolve(config_args(scale, kind, resolution, llm), REPO)
     init_args = dict(config["model"]["init_args"])

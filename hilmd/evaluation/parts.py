@@ -115,7 +115,7 @@ def matched_accuracy(anns: Sequence[dict], preds: Sequence[dict | None]) -> dict
 def run_accuracy(run: Path, references: Path | None = None) -> dict[str, float]:
     """``part_accuracy`` of one run directory's ``test_predictions.json`` against its test split,
     matched by id as ``compute_metrics`` matches them; a bad file is an error naming it."""
-    from .metrics import match_predictions, normalize_annotations
+    from .matching import match_predictions, normalize_annotations
 
     ref_path = Path(references or references_of(run))
     pred_path = Path(run) / "test_predictions.json"

@@ -29,31 +29,16 @@ import csv
 import json
 import re
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-import torch
-
 from hilmd.profiling.flops import Counting, count_flops, module_total
-from hilmd.runinfo import parameter_split
+from hilmd.profiling.memory import GIB, MEMORY_METHOD, memory_estimate, saved_activation_bytes  # noqa: F401 (importable here as before)
 
 # -- the paper's numbers (Fig. compare, Table training, §3.2) -------------------------------------
 PAPER_FLOPS_1E10 = {"baseline": {224: 156.9, 1000: 2040.2}}
 PAPER_GROWTH = {"baseline": 13.0, "hilmd": 1.05}  # FLOPs at 1000² / FLOPs at 224²
 PAPER_OOM = {"gpu_gb": 32.0, "baseline_fits_up_to": 400, "hilmd_fits_up_to": 1000}
 PAPER_PARAMS_M = {"spatial_stream_adapters": 1.36, "trainable_frozen_llm": 106.8, "trainable_lora_llm": 115.7}
-
-GIB = 2**30
-
-MEMORY_METHOD = (
-    "weights: frozen parameters in bf16 (2 B); trainable parameters in fp32 (4 B) with fp32 "
-    "gradients (4 B) and AdamW's two fp32 moments (8 B), i.e. 16 B per trainable parameter "
-    "(bf16-mixed training); activations: the bytes of every tensor autograd saves for backward "
-    "during one bf16 training forward pass of HiLMD (saved_tensors_hooks on meta tensors, deduplicated by storage, "
-    "parameters excluded), with eager attention (probabilities materialised, as in the 2023 "
-    "MiniGPT-4 / LAVIS code the paper builds on). Not included: CUDA context and allocator "
-    "overhead (about 0.5-1 GB), transient buffers of the backward pass."
-)
 
 
 # -- the real model at paper size ------------------------------------------------------------------------
@@ -99,7 +84,7 @@ def paper_config(
     root: Path | None = None,
 ) -> dict:
     """The resolved config of the row (``hilmd.cli fit`` would run it with these files and overrides)."""
-    from hilmd.sweeps.check import resolve
+    from hilmd.sweeps.resolve import resolve
 
     args = ["fit"] + [w for f in PAPER_CONFIGS for w in ("--config", f)]
     return resolve(args + row_overrides(kind, resolution, hrs_encoder, training), root or REPO)
@@ -187,47 +172,6 @@ def count_forward_flops(model, batch, counting: Counting = "flops") -> tuple[int
     parts["count_modules"] = module_total(fc, model)
     parts["count_paper"] = module_total(fc, model, keep=lambda name, m: not PAPER_FUNCTIONAL.match(name))
     return fc.total, parts
-
-
-def saved_activation_bytes(fn: Callable[[], object], exclude: list[torch.Tensor]) -> int:
-    """Bytes of the distinct storages autograd saves for backward while ``fn`` runs."""
-    excluded = {id(p.untyped_storage()) for p in exclude}
-    storages: dict[int, torch.UntypedStorage] = {}
-
-    def pack(t: torch.Tensor):
-        s = t.untyped_storage()
-        if id(s) not in excluded:
-            storages.setdefault(id(s), s)
-        return t
-
-    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
-        fn()
-    return sum(s.nbytes() for s in storages.values())
-
-
-def memory_estimate(model, batch) -> dict[str, float]:
-    """Training memory per device of ``model`` (on meta) on ``batch`` (meta tensors), ``MEMORY_METHOD``.
-    The model is cast to bf16 in place."""
-    trainable, frozen = parameter_split(model)
-    model = model.to(torch.bfloat16).train()
-    if getattr(model, "detector", None) is not None:
-        model.detector.float()  # HiLMD runs its detector in fp32 (it casts H and the keys to float)
-    x = {
-        k: v.to(torch.bfloat16) if isinstance(v, torch.Tensor) and v.is_floating_point() else v
-        for k, v in batch.items()
-    }
-    from hilmd.profiling.meta import meta_forward
-
-    with meta_forward():
-        act = saved_activation_bytes(lambda: model(x), list(model.parameters()))
-    weights = frozen * 2 + trainable * 4
-    states = trainable * (4 + 8)
-    return {
-        "weights_gb": weights / GIB,
-        "grads_optimizer_gb": states / GIB,
-        "activations_gb": act / GIB,
-        "train_memory_gb": (weights + states + act) / GIB,
-    }
 
 
 def profile(
