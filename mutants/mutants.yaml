@@ -201,3 +201,10 @@
   original: "    if threads != torch.get_num_threads():"
   replacement: "    if True:"
   tests: [tests/test_cli_logging.py]
+
+- id: import-cycle-deferred-into-a-function
+  why: parts.py takes the id matching from metrics.py again (metrics imports parts inside compute_metrics), a cycle hidden by a function-level import
+  file: hilmd/evaluation/parts.py
+  original: "from .matching import match_predictions, normalize_annotations"
+  replacement: "from .metrics import match_predictions, normalize_annotations"
+  tests: [tests/test_import_cycles.py]
