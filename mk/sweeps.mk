@@ -24,10 +24,15 @@ define hilmd_sweep
 	$(PY) -m hilmd.sweep run sweeps/$(1).yaml --scale $(SCALE) --seeds $(SEEDS) --jobs $(JOBS) --out $(SWEEP_OUT) $(SWEEP_ARGS)
 endef
 
-# One target per paper table: the list is the sweeps/*.paper.yaml files (a new table is a sweep file and
-# its paper file, no line here); `make help` lists them with the sweep file's description.
-HILMD_SWEEPS := $(sort $(patsubst sweeps/%.paper.yaml,%,$(wildcard sweeps/*.paper.yaml)))
-HILMD_TABLES := $(filter-out resolution trends,$(HILMD_SWEEPS))
+# One target per table, found from the sweeps/*.paper.yaml files and the `kind` each declares (a new
+# table is a sweep file and its paper file, no line here): `kind: paper-table` (a table of the paper)
+# and `kind: table` (one of the project's own, e.g. trends) get `table-<name>`, listed by `make help`
+# with the sweep file's description (a leading "HiLM-D " dropped); `kind: paper-figure` has a rule of
+# its own below (`figure-<name>`). `make tables` runs the paper's tables and figures.
+HILMD_KINDS := $(shell grep -H '^kind:' sweeps/*.paper.yaml | sed 's|^sweeps/\(.*\)\.paper\.yaml:kind: *"\{0,1\}\([a-z-]*\).*|\2:\1|')
+hilmd_of_kind = $(sort $(patsubst $(1):%,%,$(filter $(1):%,$(HILMD_KINDS))))
+HILMD_TABLES := $(sort $(call hilmd_of_kind,paper-table) $(call hilmd_of_kind,table))
+HILMD_PAPER := $(call hilmd_of_kind,paper-table) $(call hilmd_of_kind,paper-figure)
 
 .PHONY: $(addprefix table-,$(HILMD_TABLES))
 $(addprefix table-,$(HILMD_TABLES)): table-%: install
@@ -36,8 +41,8 @@ $(addprefix table-,$(HILMD_TABLES)): table-%: install
 .PHONY: help-tables
 help-tables:
 	@for n in $(HILMD_TABLES); do \
-	  d=$$(sed -n 's/^description: *"\{0,1\}HiLM-D \([^"]*\)"\{0,1\} *$$/\1/p' sweeps/$$n.yaml | head -1); \
-	  echo "table-$$n: ## $$d (SCALE=smoke|tiny|paper)"; \
+	  d=$$(sed -n 's/^description: *"\{0,1\}\(HiLM-D \)\{0,1\}\([^"]*\)"\{0,1\} *$$/\2/p' sweeps/$$n.yaml | head -1); \
+	  echo "table-$$n: ## $${d:-(no description in sweeps/$$n.yaml)} (SCALE=smoke|tiny|paper)"; \
 	done
 
 .PHONY: figure-resolution
@@ -47,7 +52,7 @@ figure-resolution: install ## fig:compare, B4 / mIoU against input resolution, b
 
 .PHONY: tables
 tables: install ## every table and the figure of Section 4 in turn (make -k tables goes on past a failed sweep)
-	@status=0; for t in $(HILMD_TABLES) resolution; do \
+	@status=0; for t in $(HILMD_PAPER); do \
 	  $(PY) -m hilmd.sweep run sweeps/$$t.yaml --scale $(SCALE) --seeds $(SEEDS) --jobs $(JOBS) --out $(SWEEP_OUT) $(SWEEP_ARGS) || status=1; \
 	done; exit $$status
 
@@ -63,10 +68,6 @@ tune-workers: install ## WORKERS local tune processes sharing one study (journal
 	  $(PY) -m hilmd.tune --scale $(SCALE) --n-trials $(TRIALS) --study-name $(STUDY) \
 	    --storage $(or $(STORAGE),journal:results/optuna/$(STUDY).journal) $(TUNE_ARGS) & pids="$$pids $$!"; \
 	done; status=0; for p in $$pids; do wait $$p || status=1; done; exit $$status
-
-.PHONY: table-trends
-table-trends: install ## the paper's findings side by side (HRS, detector, HR frame, alpha, video); docs/results.md uses SEEDS=5
-	$(call hilmd_sweep,trends)
 
 .PHONY: report
 report: install ## docs/results.md from the finished sweeps' records (+ docs/results_notes.md); REPORT_SWEEPS=trends to choose

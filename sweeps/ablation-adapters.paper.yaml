@@ -1,4 +1,5 @@
 # The paper's tab:numberofim, transcribed as printed (bold dropped). Keys: DESIGN §6 metrics JSON.
+kind: paper-table
 table: tab:numberofim
 caption: "Ablation study of the number of the P-Adapter. The model performs best when the number is set to 3."
 columns:

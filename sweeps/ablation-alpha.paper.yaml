@@ -1,4 +1,5 @@
 # The paper's tab:alpha, as printed.
+kind: paper-table
 table: tab:alpha
 caption: "Ablation study of alpha in Eq. 2. w/ and w/o indicate with and without alpha."
 columns:

@@ -1,6 +1,7 @@
 # The paper's tab:HRES, as printed. Memory and FLOPs are printed once per backbone (multirow) and
 # are repeated here on both of its rows. Ours: peak RSS of the cell's process (CPU memory, not the
 # paper's GPU memory) beside it; FLOPs come from `python -m hilmd.profile`, not from the sweep.
+kind: paper-table
 table: tab:HRES
 caption: "Ablation study on the choice of the high-resolution spatial encoder. Pre-train: ImageNet weights. FLOPs and memory cost are computed for the whole model."
 columns:

@@ -1,4 +1,5 @@
 # The paper's tab:qdh, as printed.
+kind: paper-table
 table: tab:qdh
 caption: "Ablation study of the types of the query-aware detector. LLM: boxes as numbers in natural language (Shikra); DETR: the modified DETR decoder."
 columns:

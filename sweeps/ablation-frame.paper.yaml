@@ -1,4 +1,5 @@
 # The paper's tab:frame, as printed.
+kind: paper-table
 table: tab:frame
 caption: "Ablation study of the frame selected from the video. The model performs best when selecting the last frame."
 columns:

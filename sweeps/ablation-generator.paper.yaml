@@ -1,4 +1,5 @@
 # The paper's tab:generator, as printed.
+kind: paper-table
 table: tab:generator
 caption: "Effect of different caption generators. Default: Vicuna-7B."
 columns:

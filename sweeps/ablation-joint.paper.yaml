@@ -1,4 +1,5 @@
 # The paper's tab:joint, as printed.
+kind: paper-table
 table: tab:joint
 caption: "Ablation study of joint training of detection and caption tasks."
 columns:

@@ -1,4 +1,5 @@
 # The paper's tab:eachmodule, as printed (bold and the red deltas dropped).
+kind: paper-table
 table: tab:eachmodule
 caption: "Ablation study of modules in the spatial perception stream. HRES and QDA mean the high-resolution spatial encoder and the query-aware detector; P the P-Adapter."
 columns:

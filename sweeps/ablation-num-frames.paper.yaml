@@ -1,4 +1,5 @@
 # The paper's tab:combiningframe, as printed.
+kind: paper-table
 table: tab:combiningframe
 caption: "Ablation study of the numbers of sampled frames in the spatial perception branch."
 columns:

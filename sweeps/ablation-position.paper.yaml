@@ -1,4 +1,5 @@
 # The paper's tab:position, as printed.
+kind: paper-table
 table: tab:position
 caption: "Comparing different position representations. Vocab.: extra vocabularies for coordinates (VisionLLM); Numerical: numerals in natural language (Shikra)."
 columns:

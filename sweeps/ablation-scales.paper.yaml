@@ -1,4 +1,5 @@
 # The paper's tab:multiscale, as printed.
+kind: paper-table
 table: tab:multiscale
 caption: "Ablation study of multi-scale features {I_i}, i = 1..3. The model performs best when using all scales."
 columns:

@@ -1,5 +1,6 @@
 # The paper's tab:training, as printed. Ours for Trainable Param: the run's trainable parameter
 # count (run_info.json, millions) at our scale.
+kind: paper-table
 table: tab:training
 caption: "Comparing different training types. LoRA: efficient fine-tuning of the LLM; Frozen: the LLM frozen during training."
 columns:

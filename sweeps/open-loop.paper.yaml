@@ -1,4 +1,5 @@
 # The paper's tab:open-loop, as printed (lower is better).
+kind: paper-table
 table: tab:open-loop
 caption: "Open-loop Planning on Sampled QA pairs from NuScenes. ADE: average displacement error; FDE: final displacement error."
 columns:

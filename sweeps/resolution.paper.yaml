@@ -2,6 +2,7 @@
 # not printed, so they are not transcribed; the text gives the baseline's FLOPs (x 1e10) at 224^2
 # and 1000^2 and says the baseline runs out of memory above 400^2. Ours: the cell's metrics and its
 # process's peak RSS and wall time at our scale; FLOPs come from `python -m hilmd.profile`.
+kind: paper-figure
 table: fig:compare
 caption: "Comparison of the baseline and ours across different resolution inputs: (a) FLOPs, (b) memory, (c) B4, (d) mIoU against resolution. OOM: out of memory (V100, batch 1)."
 # our compute: `python -m hilmd.profile` at the paper's model sizes (make figure-resolution-cost),

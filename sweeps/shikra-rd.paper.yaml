@@ -1,4 +1,5 @@
 # The paper's tab:shikrard, as printed.
+kind: paper-table
 table: tab:shikrard
 caption: "Experiments on the generalized dataset Shikra-RD. HRS indicates the spatial perception stream."
 columns:

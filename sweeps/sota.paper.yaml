@@ -1,5 +1,6 @@
 # The paper's tab:sota as printed (bold, grey cells and \rev dropped). Keys: DESIGN §6 metrics JSON;
 # llm_judge is on the paper's 0-5 scale. "-" cells are left out.
+kind: paper-table
 table: tab:sota
 caption: "Comparison with the state-of-the-art. AVG is the average value of B4 and mIoU. * pre-trained on large object detection datasets."
 columns:

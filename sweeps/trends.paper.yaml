@@ -1,4 +1,5 @@
 # Each row's paper numbers, from the table that varies its axis (transcribed as printed).
+kind: table   # a table of our own, not one the paper prints: its findings side by side
 table: trends
 caption: "The paper's findings, one axis per row against HiLM-D w/o ST (the ablations' base)."
 columns:

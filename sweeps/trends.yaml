@@ -3,7 +3,7 @@
 # Not a table of the paper: each row's paper numbers come from the table that varies that axis
 # (trends.paper.yaml says which). `make table-trends SEEDS=5` (docs/results.md).
 name: trends
-description: "HiLM-D findings at the tiny scale: HRS encoder, detector type, HR frame, alpha gate, video"
+description: "HiLM-D the paper's findings side by side (HRS, detector, HR frame, alpha, video); docs/results.md uses SEEDS=5"
 method: grid
 metric:
   name: test/miou

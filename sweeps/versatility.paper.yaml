@@ -1,5 +1,6 @@
 # The paper's tab:applied, as printed. The "above" rows are the printed differences (green) of the
 # row with SPS minus the row without; ours are computed the same way.
+kind: paper-table
 table: tab:applied
 caption: "The versatility of spatial perception stream (SPS): BLIP-2 and Video-LLaMA under consistent settings."
 columns:

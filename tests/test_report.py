@@ -63,6 +63,20 @@ def test_report_has_the_command_times_table_and_captions_part_by_part(tmp_path):
     assert lines[prior + 2] == "| First row | 50.0 ± 0.0 | 50.0 ± 0.0 | 100.0 ± 0.0 | 100.0 ± 0.0 | 1 | 100 % |"
 
 
+def test_report_names_each_sweeps_own_make_target(tmp_path, monkeypatch):
+    """The command under a section is the target its paper file's kind gives (the figure's is
+    figure-resolution, a table of our own's table-<name>)."""
+    monkeypatch.setenv("HILMD_HOME", str(Path(__file__).resolve().parents[1]))
+    results = _sweep(tmp_path)
+    (results / "trends").mkdir()
+    (results / "trends" / "table.md").write_text(TABLE)
+    (results / "trends" / "sweep.json").write_text(json.dumps({"sweep": "trends", "scale": "tiny", "seeds": [0, 1]}))
+    text = build_report(["resolution", "trends", "sota"], results, tmp_path / "out.md")
+    assert "## resolution\n\nNot run yet: `make figure-resolution`." in text
+    assert "Command: `make table-trends SCALE=tiny SEEDS=2`" in text
+    assert "## sota\n\nNot run yet: `make table-sota`." in text
+
+
 def test_report_skips_the_captions_when_the_test_split_is_not_here(tmp_path):
     results = _sweep(tmp_path)
     (tmp_path / "data" / "rolisp" / "test.json").unlink()

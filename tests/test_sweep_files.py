@@ -11,14 +11,17 @@ import yaml
 from conftest import shared_path
 
 from hilmd.sweeps.spec import (
-    PAPER_SWEEPS,
+    KINDS,
+    OF_THE_PAPER,
     ROW_PARAM,
+    SweepError,
     is_row_file,
     load_row_file,
     load_sweep,
     paper_file,
     structural_violations,
     sweep_files,
+    sweep_kinds,
     wandb_violations,
 )
 
@@ -27,20 +30,50 @@ SWEEPS = sweep_files(ROOT / "sweeps")
 IDS = [p.stem for p in SWEEPS]
 PAPER = shared_path("paper", "000_f528695d2cb81440.txt")
 
-EXPECTED = PAPER_SWEEPS
+KINDS_OF = sweep_kinds(ROOT / "sweeps")  # each table marks itself: `kind:` in its paper file
+# the paper's tables and figures (a table of the project's own, e.g. trends, has no LaTeX to check)
+PAPER_SWEEPS = [p for p in SWEEPS if KINDS_OF.get(p.stem) in OF_THE_PAPER]
 
 
 def _raw(path: Path) -> dict:
     return yaml.safe_load(path.read_text())
 
 
-PAPER_SWEEPS = [
-    p for p in SWEEPS if p.stem in EXPECTED
-]  # other sweep files (e.g. trends) are no table of the paper
+def test_every_sweep_file_is_a_table_marked_with_its_kind():
+    """Each sweep file has a paper file whose ``kind`` says what it shows, and a description (what
+    `make help` prints beside its target)."""
+    assert set(KINDS_OF) == {p.stem for p in SWEEPS} and set(KINDS_OF.values()) <= set(KINDS)
+    assert sum(k == "paper-table" for k in KINDS_OF.values()) >= 16 and "paper-figure" in KINDS_OF.values()
+    for p in SWEEPS:
+        assert isinstance(_raw(p).get("description"), str) and _raw(p)["description"].strip(), p.name
 
 
-def test_every_table_of_the_paper_has_a_sweep_file():
-    assert EXPECTED <= {p.stem for p in SWEEPS}
+@pytest.mark.parametrize("kind", [None, "paper_table", "figure"])
+def test_a_paper_file_without_a_known_kind_is_refused_naming_it(tmp_path, kind):
+    for name in ("ablation-alpha.yaml", "ablation-alpha.paper.yaml"):
+        (tmp_path / name).write_text((ROOT / "sweeps" / name).read_text())
+    paper = tmp_path / "ablation-alpha.paper.yaml"
+    body = paper.read_text().replace("kind: paper-table\n", "" if kind is None else f"kind: {kind}\n")
+    assert body != paper.read_text()
+    paper.write_text(body)
+    with pytest.raises(SweepError, match=rf"ablation-alpha.paper.yaml: kind must be one of paper-table, "
+                                         rf"paper-figure, table .*got {kind!r}"):
+        load_sweep(tmp_path / "ablation-alpha.yaml", root=ROOT)
+    with pytest.raises(SweepError, match="ablation-alpha.paper.yaml: kind must be"):
+        sweep_kinds(tmp_path)
+
+
+@pytest.mark.shared
+def test_every_table_of_the_papers_experiments_has_a_paper_file():
+    """The paper's tables (the `tab:` labels of its Experiments section) against the paper files of
+    kind paper-table, both ways."""
+    if not PAPER.is_file():
+        pytest.skip(f"{PAPER} not present")
+    text = PAPER.read_text()
+    section = text[text.index("\\section{Experiments}"): text.index("\\section{Conclusion")]
+    printed = set(re.findall(r"\\label\{(tab:[^}]+)\}", section))
+    ours = {load_sweep(p).paper["table"] for p in SWEEPS if KINDS_OF[p.stem] == "paper-table"}
+    assert len(printed) >= 16 and printed == ours
 
 
 @pytest.mark.parametrize("path", SWEEPS, ids=IDS)

@@ -10,11 +10,10 @@ from types import SimpleNamespace
 import pytest
 
 from hilmd.sweeps.render import build_table, our_value
-from hilmd.sweeps.spec import PAPER_SWEEPS, load_sweep, sweep_files
+from hilmd.sweeps.spec import OF_THE_PAPER, load_sweep, make_target, sweep_kinds
 from hilmd.sweeps.stats import kendall_tau_b, mean_std
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_TABLES = PAPER_SWEEPS
 
 
 @pytest.mark.parametrize(
@@ -190,27 +189,71 @@ def test_table_from_a_wandb_sweep(tmp_path):
 
 
 def test_every_sweep_has_a_make_target():
-    """The table targets come from the sweeps/*.paper.yaml files (no hand-kept list): each is in
-    `make help` and runs its sweep."""
+    """The table targets come from the `kind` of the sweeps/*.paper.yaml files (no hand-kept list):
+    a table (of the paper or our own) is in `make help` with its sweep file's description and its
+    `table-<name>` runs its sweep; a figure of the paper has its own `figure-<name>` rule; `make
+    tables` runs the paper's tables and figures, each once."""
+    import re
     import subprocess
 
+    import yaml
+
     env = {**os.environ, "MAKEFLAGS": ""}
-    listed = subprocess.run(["make", "-s", "--no-print-directory", "help-tables"], cwd=ROOT, env=env,
-                            capture_output=True, text=True, check=True).stdout
+
+    def make(*args):
+        return subprocess.run(["make", *args], cwd=ROOT, env=env, capture_output=True, text=True, check=True).stdout
+
+    listed = make("-s", "--no-print-directory", "help-tables")
+    helped = re.sub(r"\x1b\[[0-9;]*m", "", make("-s", "--no-print-directory", "help"))   # colours out
     mk = (ROOT / "mk" / "sweeps.mk").read_text()
-    for path in sweep_files(ROOT / "sweeps"):
-        if path.stem not in PAPER_TABLES:
-            continue
-        if path.stem in ("resolution", "trends"):   # their own targets (figure-resolution, table-trends)
-            target = "figure-resolution" if path.stem == "resolution" else "table-trends"
-            assert f"\n{target}: install ## " in mk, target
-            continue
-        assert f"table-{path.stem}: ## " in listed, path.stem
-        dry = subprocess.run(["make", "-n", f"table-{path.stem}"], cwd=ROOT, env=env, capture_output=True,
-                             text=True, check=True).stdout
-        assert f"-m hilmd.sweep run sweeps/{path.stem}.yaml" in dry, dry[-500:]
+    kinds = sweep_kinds(ROOT / "sweeps")
+    assert len(kinds) == len(list((ROOT / "sweeps").glob("*.paper.yaml"))) > 16
+    for name, kind in kinds.items():
+        target = make_target(name, ROOT / "sweeps")
+        if kind == "paper-figure":
+            assert target == f"figure-{name}" and f"\n{target}: install ## " in mk, target
+        else:
+            described = yaml.safe_load((ROOT / "sweeps" / f"{name}.yaml").read_text())["description"]
+            described = described.removeprefix("HiLM-D ")
+            assert target == f"table-{name}"
+            assert f"{target}: ## {described} (SCALE=smoke|tiny|paper)\n" in listed, name
+            assert re.search(rf"^  {re.escape(target)} +{re.escape(described)} \(SCALE=", helped, re.M), name
+        dry = make("-n", target)
+        assert f"-m hilmd.sweep run sweeps/{name}.yaml" in dry, dry[-500:]
+    assert len(listed.splitlines()) == sum(k != "paper-figure" for k in kinds.values())
+    looped = re.search(r"for t in ([^;]*);", make("-n", "tables")).group(1).split()
+    assert sorted(looped) == sorted(n for n, k in kinds.items() if k in OF_THE_PAPER)
     for target in ("tables", "tune", "tune-workers"):
         assert f"\n{target}: install ## " in mk, target
+
+
+def test_a_new_table_is_two_yaml_files(tmp_path):
+    """A table added as the docs say (a sweep file and its paper file, nothing else; its description
+    need not start with "HiLM-D ") gets its make target, its help line, and is found by the spec."""
+    import shutil
+    import subprocess
+
+    for rel in ("Makefile", "mk", "sweeps", "pyproject.toml", "constraints.txt", "requirements-nodeps.txt"):
+        (shutil.copytree if (ROOT / rel).is_dir() else shutil.copy)(ROOT / rel, tmp_path / rel)
+    sweeps = tmp_path / "sweeps"
+    sweep = (sweeps / "ablation-alpha.yaml").read_text().replace("name: ablation-alpha", "name: my-table")
+    sweep = "\n".join('description: "alpha again, my own table"' if ln.startswith("description:") else ln
+                      for ln in sweep.splitlines()) + "\n"
+    (sweeps / "my-table.yaml").write_text(sweep)
+    paper = (sweeps / "ablation-alpha.paper.yaml").read_text().replace("kind: paper-table", "kind: table")
+    (sweeps / "my-table.paper.yaml").write_text(paper)
+    env = {**os.environ, "MAKEFLAGS": ""}
+    listed = subprocess.run(["make", "-s", "--no-print-directory", "help-tables"], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, check=True).stdout
+    assert "table-my-table: ## alpha again, my own table (SCALE=smoke|tiny|paper)\n" in listed
+    dry = subprocess.run(["make", "-n", "table-my-table"], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, check=True).stdout
+    assert "-m hilmd.sweep run sweeps/my-table.yaml --scale tiny" in dry
+    tables = subprocess.run(["make", "-n", "tables"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                            check=True).stdout
+    assert "my-table" not in tables   # a table of our own is none of the paper's
+    assert sweep_kinds(sweeps)["my-table"] == "table" and make_target("my-table", sweeps) == "table-my-table"
+    assert load_sweep(sweeps / "my-table.yaml", root=ROOT).kind == "table"
 
 
 def test_findings_gap_against_the_spread():

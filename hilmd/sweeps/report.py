@@ -45,10 +45,13 @@ def _machine(cells: list[dict]) -> str:
 
 
 def sweep_section(name: str, results: Path, docs_dir: Path) -> str:
+    from hilmd.sweeps.spec import make_target
+
     sweep_dir = results / name
     table = sweep_dir / "table.md"
+    target = make_target(name, project_root() / "sweeps")   # its paper file's kind: table-<name> | figure-<name>
     if not table.is_file():
-        return f"## {name}\n\nNot run yet: `make table-{name}`.\n"
+        return f"## {name}\n\nNot run yet: `make {target}`.\n"
     meta = json.loads((sweep_dir / "sweep.json").read_text()) if (sweep_dir / "sweep.json").is_file() else {}
     cells = _cells(sweep_dir)
     done = [c for c in cells if c.get("status") == "done" and c.get("scale") == meta.get("scale")]
@@ -56,7 +59,7 @@ def sweep_section(name: str, results: Path, docs_dir: Path) -> str:
     wall = sum(float(c.get("wall_time_s") or 0) for c in done)
     seeds = meta.get("seeds") or []
     lines = [f"## {name}", ""]
-    cmd = f"make table-{name} SCALE={meta.get('scale', 'tiny')} SEEDS={len(seeds) or 1}"
+    cmd = f"make {target} SCALE={meta.get('scale', 'tiny')} SEEDS={len(seeds) or 1}"
     lines += [f"Command: `{cmd}` (`python -m hilmd.sweep run sweeps/{name}.yaml --scale "
               f"{meta.get('scale', 'tiny')} --seeds {len(seeds) or 1}`).", ""]
     per = [float(c.get("wall_time_s") or 0) for c in done]

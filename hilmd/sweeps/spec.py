@@ -26,6 +26,7 @@ a test checks that every cell resolves to the same config through both.
 
 The paper file (``sweeps/<name>.paper.yaml``) holds the table as printed::
 
+    kind: paper-table              # paper-table | paper-figure | table (one of the project's own)
     table: tab:numberofim
     caption: ...
     columns:                       # in the paper's order
@@ -58,12 +59,14 @@ from typing import Any
 import yaml
 
 SCALES = ("smoke", "tiny", "paper")
-# the sweep files that are tables of the paper (sweeps/ holds others too, e.g. trends)
-PAPER_SWEEPS = frozenset({
-    "sota", "ablation-modules", "ablation-generator", "versatility", "ablation-frame", "ablation-num-frames",
-    "ablation-joint", "ablation-backbone", "ablation-scales", "ablation-adapters", "ablation-alpha",
-    "ablation-detector", "ablation-training", "ablation-position", "shikra-rd", "open-loop", "resolution",
-})
+# What a paper file shows: its top-level ``kind`` (required), and the make target prefix each kind
+# gets (mk/sweeps.mk reads the same line). ``paper-table``: a table of the paper (``table:`` is its
+# LaTeX label, the paper's numbers are checked against it, ``make table-<name>``, one of ``make
+# tables``); ``paper-figure``: a figure of the paper (``make figure-<name>``, a rule of its own in
+# mk/sweeps.mk, one of ``make tables``); ``table``: a table of the project's own, beyond the paper
+# (``make table-<name>``: e.g. trends, the paper's findings side by side).
+KINDS = {"paper-table": "table", "paper-figure": "figure", "table": "table"}
+OF_THE_PAPER = ("paper-table", "paper-figure")
 SCALE_CONFIG = "configs/scale/{scale}.yaml"
 ROW_PARAM = "config"
 _SCALE_RE = re.compile(r"(^|/)configs/scale/[^/]+\.ya?ml$")
@@ -258,6 +261,11 @@ class Sweep:
     flags: list[str]
     scale_suffix: str = ""  # "-shikra" when the command names configs/scale/paper-shikra.yaml
 
+    @property
+    def kind(self) -> str | None:
+        """``paper-table`` | ``paper-figure`` | ``table`` (``KINDS``); None without a paper file."""
+        return self.paper.get("kind")
+
     def scale_config(self, scale: str) -> list[str]:
         """The overlays of ``scale``: ``configs/scale/<scale>.yaml`` (model, trainer, DRAMA data), then,
         for a sweep on another data family, ``configs/scale/<scale>-<family>.yaml`` (its data)."""
@@ -418,6 +426,8 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     name = path.name[: -len(".yaml")] if path.name.endswith(".yaml") else path.stem
     paper_path = paper_file(path)
     paper = yaml.safe_load(paper_path.read_text()) if paper_path.is_file() else {}
+    if paper_path.is_file():
+        paper_kind(paper, paper_path)
     rows = [
         Row(
             label=str(r["label"]),
@@ -512,6 +522,35 @@ def parse_command(command: list) -> tuple[list[str], list[str]]:
         if not _SCALE_RE.search(value):
             configs.append(value)
     return configs, flags
+
+
+def paper_kind(paper: Any, paper_path: Path) -> str:
+    """The ``kind`` a paper file declares; a ``SweepError`` naming the file when it is missing or not
+    one of ``KINDS``."""
+    kind = paper.get("kind") if isinstance(paper, dict) else None
+    if kind not in KINDS:
+        raise SweepError(f"{paper_path}: kind must be one of {', '.join(KINDS)} (what the file shows: a "
+                         f"table of the paper, a figure of the paper, a table of the project's own), got {kind!r}")
+    return kind
+
+
+def sweep_kinds(directory: str | Path) -> dict[str, str]:
+    """Sweep name -> the ``kind`` its paper file declares, for every sweep file of ``directory`` that
+    has a paper file (``make help``, the tests and the report find the tables this way)."""
+    out = {}
+    for path in sweep_files(directory):
+        paper_path = paper_file(path)
+        if paper_path.is_file():
+            out[path.name[: -len(".yaml")]] = paper_kind(yaml.safe_load(paper_path.read_text()), paper_path)
+    return out
+
+
+def make_target(name: str, directory: str | Path) -> str:
+    """The make target of sweep ``name`` of ``directory`` (``table-<name>`` without a paper file)."""
+    paper_path = Path(directory) / f"{name}.paper.yaml"
+    if not paper_path.is_file():
+        return f"table-{name}"
+    return f"{KINDS[paper_kind(yaml.safe_load(paper_path.read_text()), paper_path)]}-{name}"
 
 
 def paper_file(sweep_path: Path) -> Path:
