@@ -208,3 +208,17 @@
   original: "from .matching import match_predictions, normalize_annotations"
   replacement: "from .metrics import match_predictions, normalize_annotations"
   tests: [tests/test_import_cycles.py]
+
+- id: own-tables-without-a-make-target
+  why: "make lists only the paper's tables: a table of the project's own (kind: table, e.g. trends) has no table-<name> target"
+  file: mk/sweeps.mk
+  original: "HILMD_TABLES := $(sort $(call hilmd_of_kind,paper-table) $(call hilmd_of_kind,table))"
+  replacement: "HILMD_TABLES := $(call hilmd_of_kind,paper-table)"
+  tests: [tests/test_sweep_render.py]
+
+- id: paper-file-kind-defaulted
+  why: a paper file without a kind is taken as a table of the paper instead of being refused
+  file: hilmd/sweeps/spec.py
+  original: 'kind = paper.get("kind") if isinstance(paper, dict) else None'
+  replacement: 'kind = paper.get("kind", "paper-table") if isinstance(paper, dict) else None'
+  tests: [tests/test_sweep_files.py]
