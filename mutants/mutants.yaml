@@ -70,17 +70,17 @@
   tests: [tests/test_model_p_adapter.py]
 
 - id: answer-end-h-off-by-one-in-training
-  why: "detector.token: answer_end reads H one token before the answer's eos in the teacher-forced pass"
-  file: hilmd/model/hilmd.py
-  original: "pos = torch.where(supervised, idx, -1).max(dim=1).values"
-  replacement: "pos = torch.where(supervised, idx, -1).max(dim=1).values - 1"
+  why: "detector.token: answer_end reads H one token before the answer's last token (hidden.py: every pass reads it there)"
+  file: hilmd/model/hidden.py
+  original: "torch.where(answer, idx, -1).max(dim=1).values, prompt_end)"
+  replacement: "torch.where(answer, idx, -1).max(dim=1).values - 1, prompt_end)"
   tests: [tests/test_model_alignment.py]
 
 - id: answer-end-h-off-by-one-after-generation
   why: "detector.token: answer_end reads H one token before the generated answer's end"
-  file: hilmd/model/hilmd.py
-  original: "return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 1]"
-  replacement: "return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 2]"
+  file: hilmd/model/hidden.py
+  original: "answer = torch.arange(n_gen, device=answer_states.device)[None] < lengths_t[:, None]"
+  replacement: "answer = torch.arange(n_gen, device=answer_states.device)[None] < lengths_t[:, None] - 1"
   tests: [tests/test_model_alignment.py]
 
 - id: boxes-cxcywh
@@ -127,7 +127,7 @@
 
 - id: num-p-adapters-ignored
   why: the built model has 2 P-Adapters whatever spatial.num_p_adapters says
-  file: hilmd/model/hilmd.py
+  file: hilmd/model/build.py
   original: "else p_adapter_blocks(n_blocks, spatial.num_p_adapters))"
   replacement: "else p_adapter_blocks(n_blocks, 2))"
   tests: [tests/test_sweep_cells_built.py]
@@ -155,9 +155,9 @@
 
 - id: frozen-qformer-in-train-mode
   why: the frozen Q-Former is left out of the modules kept in eval mode (dropout on in training)
-  file: hilmd/model/hilmd.py
-  original: "mods: list[nn.Module] = [self.vision.vit, *self.projection.frozen_modules()]"
-  replacement: "mods: list[nn.Module] = [self.vision.vit]"
+  file: hilmd/model/policy.py
+  original: "mods: list[nn.Module] = [m.vision.vit, *m.projection.frozen_modules()]"
+  replacement: "mods: list[nn.Module] = [m.vision.vit]"
   tests: [tests/test_model_bases.py]
 
 - id: video-frame-positions-ignored
@@ -170,8 +170,8 @@
 - id: ln-vision-applied-twice
   why: BLIP-2's vision tower gets its final LayerNorm (ln_vision) applied a second time
   file: hilmd/model/vision.py
-  original: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=False))"
-  replacement: "VISION_TOWERS.register(\"blip2\", VisionTower(_blip2, final_norm_on_tokens=True))"
+  original: "_blip2, final_norm_on_tokens=False, config=hf_config(\"Blip2VisionConfig\")))"
+  replacement: "_blip2, final_norm_on_tokens=True, config=hf_config(\"Blip2VisionConfig\")))"
   tests: [tests/test_checkpoints_model.py]
 
 - id: detection-only-adds-caption-loss

@@ -8,12 +8,13 @@ from pathlib import Path
 
 import pytest
 
+from hilmd.model.detector import DETECTORS
 from tests.model_helpers import BOXES, CAPTIONS, tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("det", ["query_aware", "llm_numeric", "llm_vocab"])
+@pytest.mark.parametrize("det", DETECTORS.names())
 def test_null_budget_is_caption_plus_the_box_sentence(det):
     m = tiny_model(detector={"type": det}, generation={"max_new_tokens": None, "max_caption_tokens": 40})
     tp = m.text_processor
@@ -21,7 +22,7 @@ def test_null_budget_is_caption_plus_the_box_sentence(det):
     without = tp.encode(CAPTIONS[0], None)
     box_len = len(with_box.input_ids) - len(without.input_ids)
     assert tp.box_tokens() == box_len
-    assert (box_len > 0) == (det != "query_aware")
+    assert (box_len > 0) == (DETECTORS.get(det).box_text is not None)
     assert m.settings["generation"].max_new_tokens == 40 + box_len
 
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 from model_helpers import tiny_batch, tiny_model
 
+from hilmd.model.hidden import TOKENS
 from hilmd.text import BoxText
 
 
@@ -50,7 +51,7 @@ def _set_eos(model, batch, step: int, max_new_tokens: int) -> None:
 ENDS = [None, (2, 8), (4, 5), (0, 3)]
 
 
-@pytest.mark.parametrize("token", ["answer_end", "answer_mean", "prompt_end"])
+@pytest.mark.parametrize("token", TOKENS.names())
 @pytest.mark.parametrize("end", ENDS)
 def test_eval_outputs_equal_the_separate_passes(token, end):
     model = tiny_model(detector={"token": token}).eval()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import get_args, get_type_hints
+from typing import get_type_hints
 
 import pytest
 import torch
@@ -11,30 +11,56 @@ from torch import nn
 
 from hilmd.model import settings as S
 from hilmd.model.detector import DETECTORS, MLP, DetectorSpec, cxcywh_to_xyxy
+from hilmd.model.hidden import TOKENS
+from hilmd.model.hrs_encoder import BACKBONES, build_backbone
+from hilmd.model.llm import LANGUAGE_MODELS
 from hilmd.model.loss import Criterion
+from hilmd.model.projection import PROJECTIONS
+from hilmd.model.vision import VISION_TOWERS
 from tests.model_helpers import tiny_batch, tiny_model
 
 
 @pytest.mark.parametrize(("cls_name", "field"), sorted(S.REGISTRY_FIELDS))
-def test_settings_literals_are_the_registry_names(cls_name, field):
+def test_settings_that_name_a_part_are_typed_by_its_live_registry(cls_name, field):
     hint = get_type_hints(getattr(S, cls_name))[field]
-    assert get_args(hint) == S.REGISTRY_FIELDS[(cls_name, field)].names()
-    assert len(get_args(hint)) >= 2
+    assert hint.registry is S.REGISTRY_FIELDS[(cls_name, field)]
+    assert getattr(getattr(S, cls_name)(), field) in hint.registry   # the default is a registered name
+    assert len(hint.registry.names()) >= 2
 
 
 def test_every_registered_part_builds():
-    """Each name of each registry builds a model (the smoke sizes), so no entry is dead."""
-    for enc in ("hrs_resnet", "none"):
-        assert tiny_model(spatial={"encoder": enc}).spatial_encoder is not None
+    """Each name of each registry builds a model (the smoke sizes), so no entry is dead: the names
+    come from the registries, so a new entry is built here without a line of this test."""
+    for kind in VISION_TOWERS.names():
+        assert tiny_model(vision={"kind": kind}).vision.kind == kind
+    for enc in BACKBONES.names():
+        spec = BACKBONES.get(enc)
+        with torch.device("meta"):   # every backbone at its architecture's own size, shapes only
+            backbone = build_backbone(enc, {})
+            maps = backbone(torch.zeros(1, 3, 64, 64))
+        assert len(backbone.channels) == len(spec.strides) == len(maps), enc
+        assert [tuple(m.shape[1:]) for m in maps] == [(c, 64 // s, 64 // s) for c, s in
+                                                      zip(backbone.channels, spec.strides)], enc
+        if spec.pretrained is False:
+            with pytest.raises(ValueError, match="no pretrained weights"):
+                build_backbone(enc, {}, "/some/folder")
+    for enc, spec in BACKBONES.items():   # and inside a model (the from-scratch ones: at the smoke sizes)
+        if spec.pretrained is False:
+            assert type(tiny_model(spatial={"encoder": enc}).spatial_encoder.backbone) is type(build_backbone(enc, {}))
     for det in DETECTORS.names():
         m = tiny_model(detector={"type": det})
         assert (m.detector is None) == (DETECTORS.get(det).build is None)
         assert (m.text_processor.box_text is None) == (DETECTORS.get(det).box_text is None)
-    for ptype in ("linear", "qformer", "video_qformer"):
+    for ptype in PROJECTIONS.names():
         m = tiny_model(projection={"type": ptype, "video_config": {"num_hidden_layers": 1, "num_attention_heads": 2,
                                                                    "intermediate_size": 32}},
-                       vision={"video": True} if ptype == "video_qformer" else {})
+                       vision={"video": True})
         assert m.projection.num_tokens == m.num_visual_tokens
+    for kind in LANGUAGE_MODELS.names():
+        assert tiny_model(llm={"kind": kind}).llm is not None
+    for token in TOKENS.names():
+        m = tiny_model(detector={"token": token})
+        assert m.hidden.strategy is TOKENS.get(token)
 
 
 @pytest.mark.parametrize(("group", "key", "bad"), [
@@ -67,7 +93,6 @@ class CornerDetector(nn.Module):
     """A detector a user adds: the box from H by an MLP, with a loss term of its own."""
 
     uses_query = True
-    uses_features = False
     loss_terms = ("loss_box", "loss_corner")
 
     def __init__(self, query_dim: int):
@@ -86,7 +111,8 @@ class CornerDetector(nn.Module):
 
 
 def test_a_new_detector_is_one_registry_entry(monkeypatch):
-    spec = DetectorSpec(build=lambda s, query_dim, dims, giou: CornerDetector(query_dim))
+    spec = DetectorSpec(build=lambda s, query_dim, dims, terms: CornerDetector(query_dim),
+                        loss_weights={"loss_box": 1.0, "loss_corner": 1.0})
     monkeypatch.setitem(DETECTORS._entries, "corner", spec)
     model = tiny_model(detector={"type": "corner"}, loss={"lambda_det": 3.0})
     assert isinstance(model.detector, CornerDetector)
@@ -113,3 +139,24 @@ def test_criterion_weights_come_from_the_detectors_terms():
     mlp = tiny_model(detector={"type": "mlp"})
     assert set(mlp.criterion.weights()) == {"loss_cap", "loss_box"}
     assert tiny_model(detector={"type": "llm_numeric"}).criterion.weights() == {"loss_cap": 1.0}
+
+
+def test_a_part_registered_after_import_is_a_cli_choice(monkeypatch, capsys, tmp_path):
+    """The settings' types read the live registry when the CLI parses: a detector registered from
+    outside the package is selectable, and a wrong value is refused with a list that names it."""
+    import lightning as L
+
+    from hilmd.cli import build_cli
+
+    monkeypatch.setitem(DETECTORS._entries, "corner", DetectorSpec(
+        build=lambda s, query_dim, dims, terms: CornerDetector(query_dim),
+        loss_weights={"loss_box": 1.0, "loss_corner": 1.0}))
+    root = Path(__file__).resolve().parents[1]
+    base = ["--config", str(root / "configs/hilmd.yaml"), "--config", str(root / "configs/data/drama.yaml"),
+            "--config", str(root / "configs/scale/smoke.yaml"), "--wandb.mode=disabled", f"--run_dir={tmp_path / 'run'}"]
+    cli = build_cli(base + ["--model.init_args.detector.type=corner"], run=False)
+    assert isinstance(cli.model.detector, CornerDetector) and isinstance(cli.model, L.LightningModule)
+    with pytest.raises(SystemExit):
+        build_cli(base + ["--model.init_args.detector.type=cornr"], run=False)
+    msg = capsys.readouterr().err
+    assert "cornr" in msg and "corner" in msg and "query_aware" in msg, msg[-2000:]

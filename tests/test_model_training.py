@@ -6,8 +6,10 @@ import pytest
 import torch
 from model_helpers import perturb_zero_init, tiny_batch, tiny_model
 
+from hilmd.model.detector import DETECTORS
+
 # every detector type frozen, and LoRA with the two detectors whose trainable sets differ most
-CASES = [(d, "frozen") for d in ("query_aware", "detr", "mlp", "llm_numeric", "llm_vocab")]
+CASES = [(d, "frozen") for d in DETECTORS.names()]
 CASES += [("query_aware", "lora"), ("llm_vocab", "lora")]
 
 
@@ -41,7 +43,7 @@ def test_gradients_reach_exactly_the_trainable_parameters_and_a_step_lowers_the_
     with torch.no_grad():
         before = objective(model(batch)[0])
     opt, losses = _step(model, batch)
-    if det in ("query_aware", "detr", "mlp"):
+    if DETECTORS.get(det).build is not None:
         assert {"loss_cap", "loss_box"} <= set(losses)
     else:
         assert set(losses) == {"loss", "loss_cap"}
@@ -59,7 +61,7 @@ def test_gradients_reach_exactly_the_trainable_parameters_and_a_step_lowers_the_
     else:
         assert {n for n in trainable if n.startswith("llm.model.")} == {
             n for n, _ in model.named_parameters() if "lora_" in n}
-    assert any(n.startswith("llm.added.") for n in trainable) == (det == "llm_vocab")
+    assert any(n.startswith("llm.added.") for n in trainable) == DETECTORS.get(det).trains_added_tokens
     opt.step()
     with torch.no_grad():
         after = objective(model(batch)[0])
@@ -183,7 +185,7 @@ def test_each_task_freezes_what_its_objective_cannot_reach(mode, overrides, froz
 
 
 @pytest.mark.parametrize("mode", ["caption_only", "detection_only"])
-@pytest.mark.parametrize("det", ["llm_numeric", "llm_vocab"])
+@pytest.mark.parametrize("det", [n for n, s in DETECTORS.items() if s.box_text is not None])
 def test_a_task_alone_needs_a_detector_head(mode, det):
     with pytest.raises(ValueError, match=rf"loss.mode {mode}: detector.type {det} writes its boxes as text"):
         tiny_model(loss={"mode": mode}, detector={"type": det})

@@ -4,7 +4,7 @@ import pytest
 import torch
 from model_helpers import tiny_batch, tiny_model
 
-from hilmd.model.detector import QueryAwareDetector, box_iou
+from hilmd.model.detector import DETECTORS, QueryAwareDetector, box_iou
 from hilmd.model.hrs_encoder import HRSEncoder, build_backbone
 from hilmd.model.p_adapter import p_adapter_blocks
 from hilmd.text import BinBoxText, BoxText, check_labels
@@ -152,7 +152,7 @@ def test_box_text_round_trip():
     assert num.parse("no box here")[1] is None
 
 
-@pytest.mark.parametrize("det", ["llm_numeric", "llm_vocab"])
+@pytest.mark.parametrize("det", [n for n, s in DETECTORS.items() if s.box_text is not None])
 def test_box_text_round_trip_through_the_model_tokenizer(det):
     model = tiny_model(detector={"type": det}, spatial={"enabled": False})
     tp = model.text_processor
@@ -160,7 +160,8 @@ def test_box_text_round_trip_through_the_model_tokenizer(det):
     answer = enc.input_ids[len(enc.prompt_ids):]
     caption, box = tp.decode(answer)
     assert caption == "the car is stopped."
-    tol = 1e-6 if det == "llm_numeric" else 0.5 / 31 + 1e-9
+    bins = getattr(tp.box_text, "num_bins", None)   # numbers: printed to 1e-6; bins: half a bin
+    tol = 1e-6 if bins is None else 0.5 / (bins - 1) + 1e-9
     assert box == pytest.approx([0.1, 0.25, 0.5, 0.75], abs=tol)
     assert model.detector is None                                        # boxes come from the text
 

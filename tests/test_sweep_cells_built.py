@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from hilmd.model.llm import LANGUAGE_MODELS
 from hilmd.sweeps.spec import load_sweep, sweep_files
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,35 +28,42 @@ def _backbone(model):
     return model.spatial_encoder.backbone if model.spatial_encoder is not None else None
 
 
+def _shapes(module) -> dict:
+    return {n: tuple(p.shape) for n, p in module.named_parameters()}
+
+
 def _encoder_ok(model, value) -> bool:
-    from hilmd.model.hrs_encoder import HFResNetBackbone, HFViTBackbone, HRSResNet, PatchEmbedBackbone
+    """The HRS backbone is the one the registry builds for the cell's name (the model's config,
+    rebuilt on the meta device): any registered encoder, no list of names here."""
+    import torch
+
+    from hilmd.model.hrs_encoder import build_backbone
 
     b = _backbone(model)
-    if value == "hrs_resnet":
-        return isinstance(b, HRSResNet)
-    if value == "none":
-        return isinstance(b, PatchEmbedBackbone)
-    if value in ("resnet50", "resnet101"):
-        return isinstance(b, HFResNetBackbone) and b.model.config.depths[2] == {"resnet50": 6, "resnet101": 23}[value]
-    if value in ("vit_b", "vit_l"):
-        # the release's depth, or at smoke / tiny the stage-0 substitute's shape (ViT-L twice ViT-B's depth)
-        layers = {"vit_b": (12, 4), "vit_l": (24, 8)}[value]
-        return isinstance(b, HFViTBackbone) and b.model.config.num_hidden_layers in layers
-    raise AssertionError(f"unknown spatial.encoder {value!r}")
+    with torch.device("meta"):
+        ref = build_backbone(value, model.settings["spatial"].config)
+    return b is not None and type(b) is type(ref) and _shapes(b) == _shapes(ref)
 
 
 def _detector_ok(model, value) -> bool:
-    from hilmd.model.detector import MLPDetector, QueryAwareDetector
-    from hilmd.text import BinBoxText, BoxText
+    """The detector is the one the registry's spec builds for the cell's name: a head of the same
+    class, query and shapes, or the same kind of boxes as text (no list of names here)."""
+    import torch
 
-    det, box_text = model.detector, model.text_processor.box_text
-    return {
-        "query_aware": lambda: isinstance(det, QueryAwareDetector) and det.uses_query and box_text is None,
-        "detr": lambda: isinstance(det, QueryAwareDetector) and not det.uses_query and box_text is None,
-        "mlp": lambda: isinstance(det, MLPDetector) and box_text is None,
-        "llm_numeric": lambda: det is None and type(box_text) is BoxText,
-        "llm_vocab": lambda: det is None and isinstance(box_text, BinBoxText),
-    }[value]()
+    from hilmd.model.detector import DETECTORS
+
+    spec, det, box_text = DETECTORS.get(value), model.detector, model.text_processor.box_text
+    s = model.settings["detector"]
+    if spec.build is None:
+        return det is None and type(box_text) is type(spec.box_text(s))
+    dims = None
+    if spec.uses_features:
+        sp = model.settings["spatial"]
+        dims = [sp.dim] * sp.num_scales if model.detector_source == "hrs" else [model.llm.dim]
+    with torch.device("meta"):
+        ref = spec.build(s, model.llm.dim, dims, det.loss_terms)
+    return (box_text is None and type(det) is type(ref) and det.uses_query == ref.uses_query
+            and _shapes(det) == _shapes(ref))
 
 
 def _spatial_config_ok(model, value: dict) -> bool:
@@ -67,8 +75,7 @@ def _spatial_config_ok(model, value: dict) -> bool:
 
     with torch.device("meta"):
         ref = build_backbone(model.settings["spatial"].encoder, value)
-    shapes = lambda mod: {n: tuple(p.shape) for n, p in mod.named_parameters()}  # noqa: E731
-    return shapes(model.spatial_encoder.backbone) == shapes(ref)
+    return _shapes(model.spatial_encoder.backbone) == _shapes(ref)
 
 
 def _llm_config_ok(model, value: dict) -> bool:
@@ -116,7 +123,9 @@ CHECKS = {
     "model.init_args.spatial.num_scales": lambda m, d, v: m.spatial_encoder.num_scales == v
     and (m.detector is None or getattr(m.detector, "num_scales", v) in (0, v)),
     "model.init_args.detector.type": lambda m, d, v: _detector_ok(m, v),
-    "model.init_args.llm.kind": lambda m, d, v: (m.llm.training_mode == "full") == (v == "text_decoder"),
+    # a kind trained from scratch (its spec takes no pretrained weights) trains fully
+    "model.init_args.llm.kind": lambda m, d, v: m.settings["llm"].kind == v
+    and (m.llm.training_mode == "full") == (not LANGUAGE_MODELS.get(v).pretrained),
     "model.init_args.llm.training": lambda m, d, v: (
         not _llm_trainable(m) or all("lora_" not in n for n in _llm_trainable(m)) if v == "frozen"
         else bool(_llm_trainable(m)) and all("lora_" in n or n.startswith("llm.added.") for n in _llm_trainable(m))

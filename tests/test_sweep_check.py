@@ -203,3 +203,48 @@ def test_backbone_rows_are_four_models_and_pretrained_is_the_scratch_shape(scale
     assert n["ResNet50"] < n["ResNet101"] < n["ViT-L"] and n["ViT-B"] < n["ViT-L"]
     for name in ("ResNet50", "ResNet101", "ViT-B", "ViT-L"):
         assert n[f"{name} pretrained"] == n[name]
+
+
+class _PluginBackbone(__import__("torch").nn.Module):
+    """A backbone registered from outside the package (a plug-in): one strided conv per scale."""
+
+    def __init__(self, width: int = 8):
+        super().__init__()
+        from torch import nn
+
+        self.convs = nn.ModuleList(nn.Conv2d(3, width, s, s) for s in (8, 16, 32))
+        self.channels = (width,) * 3
+
+    def forward(self, x):
+        return [c(x) for c in self.convs]
+
+
+@pytest.fixture
+def plugin_backbone(monkeypatch):
+    from hilmd.model.hrs_encoder import BACKBONES, BackboneSpec
+    from hilmd.model.registry import config_keys
+
+    spec = BackboneSpec(lambda config, pretrained: _PluginBackbone(**config), config_keys("PluginNet", ("width",)),
+                        pretrained=False)
+    monkeypatch.setitem(BACKBONES._entries, "plugin_net", spec)
+    return "plugin_net"
+
+
+def test_a_plugin_backbone_is_checked_by_its_spec(plugin_backbone, tmp_path, capsys):
+    """A backbone registered after import is accepted by the preflight, and a misspelt key of its
+    config is refused with the keys its spec accepts (the check reads the spec, no list of names)."""
+    bad = chk.unknown_config_keys({"spatial": {"encoder": plugin_backbone, "config": {"widht": 8}}})
+    assert bad == [("model.init_args.spatial.config", ["widht"], "PluginNet (spatial.encoder plugin_net)")]
+    assert chk.unknown_config_keys({"spatial": {"encoder": plugin_backbone, "config": {"width": 8}}}) == []
+    root = _repo_with(tmp_path, {
+        "plugin.yaml": f"model.init_args.spatial.encoder: {plugin_backbone}\nmodel.init_args.spatial.config: {{width: 8}}\n",
+        "typo.yaml": f"model.init_args.spatial.encoder: {plugin_backbone}\nmodel.init_args.spatial.config: {{widht: 8}}\n",
+        "nosuch.yaml": "model.init_args.spatial.encoder: plugin_nett\n",
+    })
+    rc = chk.check_files([root / "sweeps" / "broken.yaml"], "paper")
+    out = capsys.readouterr().out
+    line = {n: next(x for x in out.splitlines() if f"| {n} |" in x) for n in ("config=plugin", "config=typo",
+                                                                             "config=nosuch")}
+    assert rc == 1 and line["config=plugin"].endswith("| OK"), out[-3000:]
+    assert "ERROR (model.init_args.spatial.config)" in line["config=typo"] and "widht" in line["config=typo"]
+    assert "ERROR" in line["config=nosuch"] and "plugin_net" in line["config=nosuch"]   # the allowed list

@@ -26,7 +26,8 @@ Decisions where the paper is silent:
 Two options beyond the paper, both off by default (the paper's detector), both measured on the
 tiny scale where the paper's recipe does not learn boxes in a few hundred steps (docs/results.md):
 
-* ``giou`` (``loss.giou_weight``): a generalized-IoU term beside the L1 (DETR's box loss). L1 on
+* ``loss_giou`` (``loss.weights: {loss_giou: w}``, or ``loss.giou_weight``): a generalized-IoU
+  term beside the L1 (DETR's box loss; ``box_regression_losses`` computes both for every head). L1 on
   normalized coordinates gives a near-zero, size-blind gradient once a box sits at the mean box;
   GIoU keeps pulling a box that does not overlap its target.
 * ``reference`` (``detector.reference``): the box centre is predicted relative to a reference
@@ -45,8 +46,8 @@ HRS encoder) L_act is identically 0.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import torch
@@ -91,6 +92,31 @@ def giou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (1 - generalized_iou(pred, target)).mean()
 
 
+BOX_TERMS = ("loss_box", "loss_giou")
+"""The box-regression terms ``box_regression_losses`` computes: L1 and GIoU (DETR's pair)."""
+
+
+def box_regression_losses(pred: torch.Tensor, target: torch.Tensor, terms: tuple[str, ...]) -> dict[str, torch.Tensor]:
+    """The box-regression terms of ``terms`` (``loss_box``: L1, ``loss_giou``: 1 - GIoU) between matching
+    xyxy boxes ``pred`` and ``target`` (... x 4, means over all of them): the one place every head's
+    L1 / GIoU is computed."""
+    out = {}
+    if "loss_box" in terms:
+        out["loss_box"] = F.l1_loss(pred, target)
+    if "loss_giou" in terms:
+        out["loss_giou"] = giou_loss(pred, target)
+    return out
+
+
+def _terms(loss_terms, giou: bool, own: tuple[str, ...], who: str) -> tuple[str, ...]:
+    """The terms a head computes: ``loss_terms`` (those its weights turn on) or, unset, its own + GIoU."""
+    terms = tuple(loss_terms) if loss_terms is not None else own + (("loss_giou",) if giou else ())
+    bad = sorted(set(terms) - set(own) - set(BOX_TERMS))
+    if bad:
+        raise ValueError(f"{who} has no loss terms {bad} (it has {', '.join(own + ('loss_giou',))})")
+    return terms
+
+
 class MLP(nn.Module):
     def __init__(self, din: int, dhidden: int, dout: int, layers: int = 3, last_bias: bool = True):
         super().__init__()
@@ -113,13 +139,14 @@ class QueryAwareDetector(nn.Module):
 
     def __init__(self, query_dim: int, feature_dims: list[int], dim: int = 256, num_heads: int = 8,
                  box_loss: str = "per_scale", learned_query: bool = False, giou: bool = False,
-                 reference: bool = False):
+                 reference: bool = False, loss_terms: tuple[str, ...] | None = None):
         super().__init__()
         if box_loss not in ("per_scale", "weighted"):
             raise ValueError(f"detector.box_loss must be per_scale | weighted, got {box_loss!r}")
         self.num_scales = len(feature_dims)
         self.box_loss = box_loss
-        self.giou, self.reference = bool(giou), bool(reference)
+        self.loss_terms = _terms(loss_terms, giou, ("loss_act", "loss_box"), "QueryAwareDetector")
+        self.giou, self.reference = "loss_giou" in self.loss_terms, bool(reference)
         self.query = nn.Parameter(torch.randn(1, dim) * 0.02) if learned_query else None
         self.query_proj = None if learned_query else nn.Linear(query_dim, dim)
         self.feature_proj = nn.ModuleList(nn.Linear(d, dim) for d in feature_dims)
@@ -129,8 +156,6 @@ class QueryAwareDetector(nn.Module):
         # the score's last layer has no bias: a bias shared by all scales cancels in the softmax
         self.score_head = MLP(dim, dim, 1, 3, last_bias=False)
         self.uses_query = not learned_query
-        self.uses_features = True
-        self.loss_terms = ("loss_act", "loss_box") + (("loss_giou",) if self.giou else ())
 
     def forward(self, h: torch.Tensor, features: list[torch.Tensor],
                 positions: list[torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
@@ -167,30 +192,28 @@ class QueryAwareDetector(nn.Module):
 
     def loss(self, out: dict[str, torch.Tensor], target: torch.Tensor) -> dict[str, torch.Tensor]:
         boxes, logits = out["boxes"], out["logits"]
-        with torch.no_grad():
-            act_target = box_iou(boxes, target[:, None]).argmax(-1)           # best-IoU scale
-        loss_act = F.cross_entropy(logits, act_target)
+        losses = {}
+        if "loss_act" in self.loss_terms:
+            with torch.no_grad():
+                act_target = box_iou(boxes, target[:, None]).argmax(-1)       # best-IoU scale
+            losses["loss_act"] = F.cross_entropy(logits, act_target)
         if self.box_loss == "weighted":
             pred, tgt = self.predict(out), target
         else:
             pred, tgt = boxes, target[:, None].expand_as(boxes)
-        losses = {"loss_act": loss_act, "loss_box": F.l1_loss(pred, tgt)}
-        if self.giou:
-            losses["loss_giou"] = giou_loss(pred, tgt)
-        return losses
+        return losses | box_regression_losses(pred, tgt, self.loss_terms)
 
 
 class MLPDetector(nn.Module):
     """"w/o QDA": the box regressed from H alone by the same 3-layer MLP, no cross-attention."""
 
-    def __init__(self, query_dim: int, dim: int = 256, giou: bool = False):
+    def __init__(self, query_dim: int, dim: int = 256, giou: bool = False, loss_terms: tuple[str, ...] | None = None):
         super().__init__()
-        self.giou = bool(giou)
+        self.loss_terms = _terms(loss_terms, giou, ("loss_box",), "MLPDetector")
+        self.giou = "loss_giou" in self.loss_terms
         self.box_head = MLP(query_dim, dim, 4, 3)
         self.num_scales = 0
         self.uses_query = True
-        self.uses_features = False
-        self.loss_terms = ("loss_box",) + (("loss_giou",) if self.giou else ())
 
     def forward(self, h: torch.Tensor, features=None, positions=None) -> dict[str, torch.Tensor]:
         return {"boxes": cxcywh_to_xyxy(torch.sigmoid(self.box_head(h)))[:, None]}
@@ -199,21 +222,24 @@ class MLPDetector(nn.Module):
         return out["boxes"][:, 0]
 
     def loss(self, out, target):
-        losses = {"loss_box": F.l1_loss(out["boxes"][:, 0], target)}
-        if self.giou:
-            losses["loss_giou"] = giou_loss(out["boxes"][:, 0], target)
-        return losses
+        return box_regression_losses(out["boxes"][:, 0], target, self.loss_terms)
 
 
 # =============================================================================================
 # the registry of ``detector.type``
 # =============================================================================================
 class Detector(Protocol):
-    """What ``HiLMD`` may call on a detector head."""
+    """What ``HiLMD`` may call on a detector head (whether it attends features is its spec's
+    ``uses_features``, declared there once).
+
+    The output contract: ``forward`` returns a dict whose every value is batch-first (``HiLMD``
+    keeps the rows that have a box with ``v[has_box]``): ``boxes`` B x S x 4, S >= 1 candidate
+    boxes (one per scale, or 1), normalized xyxy in [0, 1] (x0 <= x1, y0 <= y1), always present;
+    other keys are the head's own (``query_aware``: ``logits`` B x S, the scale scores). ``loss``
+    returns exactly ``loss_terms``, each a scalar; ``predict`` one box per sample."""
 
     uses_query: bool                 # reads H, the LLM's hidden state (else a learned query or nothing)
-    uses_features: bool              # cross-attends visual features (I_i, or Z_v)
-    loss_terms: tuple[str, ...]      # the names of its losses; ``Criterion`` weights each by lambda_det
+    loss_terms: tuple[str, ...]      # the terms ``loss`` returns (its spec's ``loss_weights`` turned on)
 
     def __call__(self, h: torch.Tensor, features: list[torch.Tensor] | None,
                  positions: list[torch.Tensor] | None) -> dict[str, torch.Tensor]: ...
@@ -227,30 +253,46 @@ class Detector(Protocol):
 class DetectorSpec:
     """One ``detector.type``: a head (``build``), or boxes the LLM writes as text (``box_text``).
 
-    ``build(settings, query_dim, feature_dims, giou)`` gets the DetectorSettings, the LLM width, the
-    widths of the features it may attend (``None`` for a head that attends none) and whether the
-    GIoU term is on. ``trains_added_tokens``: the embedding rows of the tokens added to the LLM's
-    vocabulary train (VisionLLM's ``<bin_k>``).
-    """
+    ``build(settings, query_dim, feature_dims, loss_terms)`` gets the DetectorSettings, the LLM width,
+    the widths of the features it attends (``None`` unless ``uses_features``) and the loss terms to
+    compute (those of ``loss_weights`` whose resolved weight is > 0, in its order).
+    ``loss_weights``: a head's loss terms with their default weights w_k (DETR's weight dict; 0:
+    a term off unless ``loss.weights`` turns it on); L = L_cap + lambda_det sum_k w_k L_k.
+    ``uses_features``: the head cross-attends visual features (I_i, or Z_v; ``detector.source``).
+    ``trains_added_tokens``: the embedding rows of the tokens added to the LLM's vocabulary train
+    (VisionLLM's ``<bin_k>``)."""
 
     build: Callable[..., nn.Module] | None = None
     box_text: Callable[[object], BoxText] | None = None
     uses_features: bool = False
     trains_added_tokens: bool = False
+    loss_weights: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if (self.build is None) == (self.box_text is None):
+            raise ValueError("a DetectorSpec has a head (build) or boxes as text (box_text), one of them")
+        if self.build is not None and not self.loss_weights:
+            raise ValueError("a detector head declares its loss terms with their default weights (loss_weights)")
+        if self.build is None and self.loss_weights:
+            raise ValueError("boxes as text are trained by L_cap: a box_text detector has no loss_weights")
 
 
-DETECTORS: Registry[DetectorSpec] = Registry("detector.type")
+DETECTORS: Registry[DetectorSpec] = Registry("detector.type", DetectorSpec)
 
+_QUERY_AWARE_WEIGHTS = {"loss_act": 1.0, "loss_box": 1.0, "loss_giou": 0.0}   # the paper's L_act + L_box
 DETECTORS.register("query_aware", DetectorSpec(   # the paper's (Eq. 4-5)
-    build=lambda s, query_dim, dims, giou: QueryAwareDetector(
-        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=False, giou=giou, reference=s.reference),
-    uses_features=True))
+    build=lambda s, query_dim, dims, terms: QueryAwareDetector(
+        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=False, reference=s.reference,
+        loss_terms=terms),
+    uses_features=True, loss_weights=_QUERY_AWARE_WEIGHTS))
 DETECTORS.register("detr", DetectorSpec(          # a learned query in place of H
-    build=lambda s, query_dim, dims, giou: QueryAwareDetector(
-        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=True, giou=giou, reference=s.reference),
-    uses_features=True))
+    build=lambda s, query_dim, dims, terms: QueryAwareDetector(
+        query_dim, dims, s.dim, s.num_heads, s.box_loss, learned_query=True, reference=s.reference,
+        loss_terms=terms),
+    uses_features=True, loss_weights=_QUERY_AWARE_WEIGHTS))
 DETECTORS.register("mlp", DetectorSpec(           # "w/o QDA": the box from H alone
-    build=lambda s, query_dim, dims, giou: MLPDetector(query_dim, s.dim, giou=giou)))
+    build=lambda s, query_dim, dims, terms: MLPDetector(query_dim, s.dim, loss_terms=terms),
+    loss_weights={"loss_box": 1.0, "loss_giou": 0.0}))
 DETECTORS.register("llm_numeric", DetectorSpec(box_text=lambda s: BoxText()))          # Shikra
 DETECTORS.register("llm_vocab", DetectorSpec(box_text=lambda s: BinBoxText(s.num_bins),  # VisionLLM
                                              trains_added_tokens=True))

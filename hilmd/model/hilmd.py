@@ -32,10 +32,14 @@ Evaluation (``validation_step`` / ``test_step``) encodes each clip once for the 
 loss and the generation and returns the predictions; ``hilmd.evaluation.callback.EvaluationWriter``
 scores them and writes the run directory's files. The optimizer and schedule: ``optim.py``.
 
-Trainable parameters are declared in ONE place, ``_param_group``; everything else is frozen,
-gets ``requires_grad=False`` and stays in eval mode (``train``). Checkpoints hold the trainable
-parameters (and the buffers of modules that own trainable parameters, e.g. BatchNorm statistics)
-only; ``load_state_dict`` is strict on exactly those keys.
+The parts are assembled from the registries by ``build.build_model``; H is read in one place,
+``hidden.HiddenReader`` (a strategy per ``detector.token``); trainable parameters are declared in
+ONE table, ``policy.PARTS`` (``policy.ParameterPolicy``: optimizer groups, trainability, what each
+loss mode reaches); everything else is frozen, gets ``requires_grad=False`` and stays in eval mode
+(``train``). This class keeps the LightningModule's job: settings, forward, generation, the
+Lightning hooks, and checkpoints, which hold the trainable parameters (and the buffers of modules
+that own trainable parameters, e.g. BatchNorm statistics) only; ``load_state_dict`` is strict on
+exactly those keys.
 """
 
 from __future__ import annotations
@@ -49,17 +53,15 @@ import lightning as L
 import torch
 from torch import nn
 
-from hilmd.text import BoxText, TextProcessor, check_labels
+from hilmd.text import BoxText, check_labels
 
-from .detector import DETECTORS, detector_source
-from .hrs_encoder import HRSEncoder, build_backbone
-from .llm import LANGUAGE_MODELS
+from .build import build_model
+from .hidden import masked_mean as _masked_mean  # noqa: F401 (the name tests import)
+from .hrs_encoder import HRSEncoder
 from .loss import Criterion
-from .p_adapter import PAdapter, p_adapter_blocks
 from .paths import local_path
-from .projection import PROJECTIONS, ProjectionInputs
+from .policy import ParameterPolicy
 from .settings import (
-    REGISTRY_FIELDS,
     DetectorSettings,
     EvaluationSettings,
     GenerationSettings,
@@ -71,7 +73,6 @@ from .settings import (
     SpatialSettings,
     VisionSettings,
 )
-from .vision import TemporalStream, build_vit
 
 __all__ = ["HiLMD", "local_path"]
 
@@ -97,23 +98,18 @@ def _as(cls, value):
 
 
 def _check_choices(settings) -> None:
-    """A setting typed ``Literal[...]`` holds one of its values (the CLI checks too; Python callers not)."""
+    """A setting typed by a registry's names (``registry.name_type``) or ``Literal[...]`` holds one of
+    its values (the CLI checks too; Python callers not)."""
     cls = type(settings).__name__
     group = cls.removesuffix("Settings").lower()
     for name, hint in get_type_hints(type(settings)).items():
-        registry = REGISTRY_FIELDS.get((cls, name))
+        registry = getattr(hint, "registry", None)
         if registry is not None:
             registry.get(getattr(settings, name))    # raises with the allowed names
         elif get_origin(hint) is Literal:
             value = getattr(settings, name)
             if value not in get_args(hint):
                 raise ValueError(f"{group}.{name} must be one of {' | '.join(get_args(hint))}, got {value!r}")
-
-
-def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of x (B x T x D) over the positions where mask (B x T) is true."""
-    m = mask.to(x.dtype)[..., None]
-    return (x * m).sum(dim=1) / m.sum(dim=1).clamp(min=1)
 
 
 class HiLMD(L.LightningModule):
@@ -145,191 +141,46 @@ class HiLMD(L.LightningModule):
         self.settings = dict(vision=vision, spatial=spatial, projection=projection, llm=llm, detector=detector,
                              loss=loss, optim=optim, generation=generation, prompt=prompt, evaluation=evaluation)
         self.detector_type = detector.type
-        det_spec = DETECTORS.get(detector.type)
 
-        # -- LLM and tokenizer (LANGUAGE_MODELS[llm.kind]) ------------------------------------------
-        self.llm = LANGUAGE_MODELS.get(llm.kind)(llm)
-        tokenizer, llm_dim = self.llm.tokenizer, self.llm.dim
-
-        # -- spatial perception stream: HRS encoder (BACKBONES[spatial.encoder]) + P-Adapters ---------
-        self.spatial_encoder: HRSEncoder | None = None
-        p_adapters: dict[int, PAdapter] = {}
-        vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained))
-        if spatial.enabled:
-            backbone = build_backbone(spatial.encoder, spatial.config, local_path(spatial.pretrained))
-            self.spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
-            n_blocks = len(vit.encoder.layers)
-            blocks = (list(spatial.p_adapter_blocks) if spatial.p_adapter_blocks is not None
-                      else p_adapter_blocks(n_blocks, spatial.num_p_adapters))
-            p_adapters = {b: PAdapter(vit.config.hidden_size, spatial.dim, spatial.num_heads, spatial.alpha_gate)
-                          for b in blocks}
-
-        # -- temporal reasoning stream: frozen ViT (VISION_TOWERS[vision.kind]) + ST- / P-Adapters ----
-        self.vision = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter,
-                                     vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
-                                     p_adapters, vision.pool_tokens, vision.input_size,
-                                     vision.gradient_checkpointing, vision.video)
-
-        # -- projection (PROJECTIONS[projection.type]) ----------------------------------------------
-        p = projection   # the paths a type does not read are not resolved (an unset $VAR there is no error)
-        self.projection = PROJECTIONS.get(p.type)(ProjectionInputs(
-            p, self.vision.dim, self.vision.num_frames, self.vision.tokens_per_frame, llm_dim,
-            pretrained=local_path(p.pretrained),
-            video_pretrained=local_path(p.video_pretrained) if p.type == "video_qformer" else None,
-            proj_pretrained=local_path(p.proj_pretrained),
-            instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None))
+        parts = build_model(self.settings)   # (the assignment order below is named_parameters' order)
+        self.llm = parts.llm
+        self.spatial_encoder: HRSEncoder | None = parts.spatial_encoder
+        self.vision = parts.vision
+        self.projection = parts.projection
         self.num_visual_tokens = self.projection.num_tokens
-
-        # -- text side: placeholders, answer mask, boxes as text ----------------------------------
-        box_text = det_spec.box_text(detector) if det_spec.box_text is not None else None
-        self.text_processor = TextProcessor(tokenizer, self.num_visual_tokens, prompt.text, prompt.template,
-                                            box_text, prompt.max_answer_tokens)
+        self.text_processor = parts.text_processor
         if generation.max_new_tokens is None:     # the caption's budget + the box sentence's, in this tokenizer
             generation.max_new_tokens = generation.max_caption_tokens + self.text_processor.box_tokens()
-        self.llm.extend_vocab(len(tokenizer))
-        if det_spec.trains_added_tokens and box_text is not None and box_text.extra_tokens():
-            first_new = tokenizer.convert_tokens_to_ids(box_text.extra_tokens()[0])
-            if first_new < self.llm.base_vocab:
-                raise ValueError(f"{detector.type}: the added tokens fall inside the LLM's base embedding matrix "
-                                 f"(id {first_new} < {self.llm.base_vocab}); their rows could not train alone")
-        self.llm.apply_training_mode()
-
-        # -- detector (DETECTORS[detector.type]) ---------------------------------------------------
-        self.detector: nn.Module | None = None
-        self.detector_source: str | None = None
-        giou = loss.giou_weight > 0
-        if det_spec.build is not None:
-            dims = None
-            if det_spec.uses_features:
-                self.detector_source = detector_source(detector.source, self.spatial_encoder is not None)
-                dims = [spatial.dim] * spatial.num_scales if self.detector_source == "hrs" else [llm_dim]
-            self.detector = det_spec.build(detector, llm_dim, dims, giou)
-        if loss.mode != "joint" and self.detector is None:
-            raise ValueError(f"loss.mode {loss.mode}: detector.type {detector.type} writes its boxes as text in the "
-                             "LLM's answer, so detection and captioning are one output and cannot be trained as "
-                             "separate tasks (use a detector head: query_aware, detr or mlp)")
-        terms = self.detector.loss_terms if self.detector is not None else ()
-        self.criterion = Criterion(loss.lambda_det, loss.mode, loss.giou_weight, terms)
-
-        self._declare_trainable()
+        self.detector: nn.Module | None = parts.detector
+        self.detector_source: str | None = parts.detector_source
+        self.det_spec = parts.det_spec
+        self.criterion = parts.criterion
+        self.hidden = parts.hidden
+        self.policy = ParameterPolicy(self)
+        self.policy.declare()
 
     # =========================================================================================
-    # which parameters train: declared here and nowhere else
+    # which parameters train: hilmd.model.policy (one table)
     # =========================================================================================
     def _param_group(self, name: str) -> str | None:
         """The optimizer group of a parameter ('mllm' | 'spatial'), or None when it is frozen."""
-        if not self._objective_reaches(name):
-            return None
-        if name.startswith("spatial_encoder.") or name.startswith("vision.p_adapters."):
-            return "spatial"
-        if name.startswith("detector."):
-            return "spatial"
-        if name.startswith("projection."):   # the projection says what of it trains (MiniGPT-4: not its Q-Former)
-            return "mllm" if self.projection.trainable(name[len("projection."):]) else None
-        if name.startswith("vision.st_adapters."):
-            return "mllm"
-        if name.startswith("vision.vit."):
-            return None
-        if name.startswith("llm."):
-            mode = self.llm.training_mode
-            if mode == "full":
-                return "mllm"
-            if name.startswith("llm.added."):
-                return "mllm" if DETECTORS.get(self.detector_type).trains_added_tokens else None
-            if mode == "lora" and "lora_" in name:
-                return "mllm"
-            return None
-        raise KeyError(f"parameter {name!r} is not declared trainable or frozen")
+        return self.policy.group(name)
 
-    def _objective_reaches(self, name: str) -> bool:
-        """Whether the gradient of ``loss.mode``'s objective can reach parameter ``name`` (the parts
-        it cannot reach are frozen, so that every trainable parameter gets a gradient: DDP runs
-        without the unused-parameter search). ``joint``: every part this method is asked about.
-
-        ``caption_only`` (L_cap): not the detector (never run in training), not the HRS encoder
-        without P-Adapters (it feeds only the detector). ``detection_only`` (L_det): the detector;
-        what produced H (the LLM, Z_v, so the projection, the adapters and, through the
-        P-Adapters, the HRS encoder) when the head reads H; Z_v's makers when it attends Z_v; the
-        HRS encoder when it attends I; never the LLM's output head (L_cap's alone: H is read before it).
-        """
-        c = self.criterion
-        if c.mode == "joint":
-            return True
-        det = self.detector
-        det_on = c.trains_detector and det is not None
-        feats = det.uses_features if det_on else False
-        query = det.uses_query if det_on else False
-        reaches_zv = c.trains_caption or query or (feats and self.detector_source == "visual_tokens")
-        if name.startswith("detector."):
-            return det_on
-        if name.startswith("spatial_encoder."):
-            return (reaches_zv and self.vision.p_adapters is not None) or (feats and self.detector_source == "hrs")
-        if name.startswith(("vision.", "projection.")):
-            return reaches_zv
-        if name.startswith("llm."):
-            if name in self._output_head_names():
-                return c.trains_caption
-            return c.trains_caption or query
-        return True
-
-    def _output_head_names(self) -> set[str]:
-        """The parameters of the LLM's output head (the added tokens' rows included) that the input
-        embeddings do not share: the ones only L_cap reaches."""
-        if getattr(self, "_head_names", None) is None:
-            model = self.llm.model
-            ids = {id(p) for p in model.get_output_embeddings().parameters()}
-            if self.llm.added is not None:
-                ids.add(id(self.llm.added.head))
-            ids -= {id(p) for p in model.get_input_embeddings().parameters()}
-            self._head_names = {f"llm.{n}" for n, p in self.llm.named_parameters() if id(p) in ids}
-        return self._head_names
-
-    def _declare_trainable(self) -> None:
-        for name, p in self.named_parameters():
-            p.requires_grad_(self._param_group(name) is not None)
+    def _part(self, name: str) -> str:
+        return self.policy.part(name)
 
     def trainable_parameter_groups(self) -> dict[str, list[tuple[str, nn.Parameter]]]:
-        groups: dict[str, list[tuple[str, nn.Parameter]]] = {"mllm": [], "spatial": []}
-        for name, p in self.named_parameters():
-            g = self._param_group(name)
-            if g is not None:
-                groups[g].append((name, p))
-        return groups
-
-    def _frozen_modules(self) -> list[nn.Module]:
-        """Modules whose weights never train: kept in eval mode (no dropout, fixed statistics)."""
-        mods: list[nn.Module] = [self.vision.vit, *self.projection.frozen_modules()]
-        if self.llm.training_mode != "full":
-            mods.append(self.llm.model)
-        for m in (self.spatial_encoder, self.detector):   # frozen by loss.mode (_objective_reaches)
-            if m is not None and not any(p.requires_grad for p in m.parameters()):
-                mods.append(m)   # (BatchNorm statistics of a frozen HRS encoder stay its initial ones)
-        return mods
+        return self.policy.groups()
 
     def train(self, mode: bool = True):
         super().train(mode)
-        for m in self._frozen_modules():
+        for m in self.policy.frozen_modules():
             m.eval()
         if mode and self.llm.training_mode == "lora":
             for name, m in self.llm.model.named_modules():
                 if "lora_dropout" in name:
                     m.train()
         return self
-
-    def _part(self, name: str) -> str:
-        if name.startswith("vision.st_adapters."):
-            return "st_adapters"
-        if name.startswith("vision.p_adapters."):
-            return "p_adapters"
-        if name.startswith("vision."):
-            return "vision"
-        if name.startswith("spatial_encoder."):
-            return "hrs_encoder"
-        if name.startswith("llm.added."):
-            return "added_tokens"
-        if name.startswith("llm.") and "lora_" in name:
-            return "lora"
-        return name.split(".", 1)[0]   # llm, projection, detector
 
     def parameter_counts(self) -> dict[str, dict[str, int]]:
         """Parameters per part ({'total', 'trainable'}), plus 'all'."""
@@ -428,7 +279,7 @@ class HiLMD(L.LightningModule):
 
     def _detector_features(self, z_v, scales) -> tuple[list[torch.Tensor] | None, list[torch.Tensor] | None]:
         """-> the detector's keys (I_i, or Z_v) and their token centres (HRS grids only; else None)."""
-        if self.detector is None or not self.detector.uses_features:
+        if self.detector is None or not self.det_spec.uses_features:
             return None, None
         if self.detector_source == "hrs":
             return list(scales), self.spatial_encoder.token_positions(scales[0].device)
@@ -455,19 +306,7 @@ class HiLMD(L.LightningModule):
         losses = {"loss_cap": Criterion.caption_loss(logits, labels)}
         det_out = None
         if self.detector is not None and self.criterion.trains_detector:   # caption_only: never run
-            h = None
-            if self.detector.uses_query:
-                supervised = labels != -100
-                idx = torch.arange(labels.shape[1], device=labels.device).expand_as(labels)
-                token = self.settings["detector"].token
-                if token == "answer_mean":
-                    h = _masked_mean(out.hidden_states[-1], supervised)
-                else:
-                    if token == "answer_end":
-                        pos = torch.where(supervised, idx, -1).max(dim=1).values
-                    else:
-                        pos = torch.where(supervised, idx, labels.shape[1]).min(dim=1).values - 1
-                    h = out.hidden_states[-1][torch.arange(len(pos), device=pos.device), pos]
+            h = self.hidden.teacher_forced(out.hidden_states[-1], labels) if self.detector.uses_query else None
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
             has_box = batch["has_box"]
             if has_box.is_meta:   # a batch of shapes only (hilmd.profiling.meta): every sample has a box
@@ -488,8 +327,8 @@ class HiLMD(L.LightningModule):
         """Greedy (by default) decoding -> [{"id", "image_id", "caption", "boxes"}], boxes in [0, 1].
 
         ``visual``: ``encode_visual(batch)`` when the caller has it already. H (the detector's query)
-        is read from the decoding itself (see ``_hidden_from_decoding``); beam search reruns the
-        prompt and the chosen answer once more instead (``_hidden_after_generation``)."""
+        is read from the decoding itself (``HiddenReader.from_decoding``); beam search reruns the
+        prompt and the chosen answer once more instead (``HiddenReader.after_generation``)."""
         g = self.settings["generation"]
         tp = self.text_processor
         z_v, scales = visual if visual is not None else self.encode_visual(batch)
@@ -523,7 +362,7 @@ class HiLMD(L.LightningModule):
         if self.detector is not None:
             h = None
             if from_decoding:
-                h = self._hidden_from_decoding(out, states, attn, lengths)
+                h = self.hidden.from_decoding(self.llm, out, states, attn, lengths)
             elif wants_h:
                 h = self._hidden_after_generation(emb, attn, gen, lengths)
             det_out = self._run_detector(h, *self._detector_features(z_v, scales))
@@ -539,60 +378,9 @@ class HiLMD(L.LightningModule):
                           "boxes": [float(v) for v in box] if box is not None else None})
         return preds
 
-    def _hidden_from_decoding(self, out, states: list[torch.Tensor], attn: torch.Tensor,
-                              lengths: list[int]) -> torch.Tensor:
-        """H at the detector's token, from the last-layer states greedy / sampled decoding computed.
-
-        ``states[0]`` is the prompt's last state (``prompt_end``; the prompt is left-padded),
-        ``states[k]`` (k >= 1) the state of generated token k - 1, fed back to produce token k (both
-        B x D). The last generated column is never fed back (decoding stops after it), so the rows
-        whose answer ends there -- the eos of the longest answer(s), or the last token where
-        ``max_new_tokens`` cut -- have no state yet: one more one-token step on the decoding's KV
-        cache computes it (instead of a second pass over prompt and answer). Positions follow
-        generation's own (the attention mask's cumulative sum), as the teacher-forced pass does, so H
-        is the state training reads, up to float round-off.
-        """
-        token = self.settings["detector"].token
-        gen = out.sequences
-        b, n_gen = gen.shape
-        if len(states) != n_gen:
-            raise RuntimeError(f"decoding produced {n_gen} tokens but its output head ran {len(states)} times")
-        if token == "prompt_end" or max(lengths) == 0:
-            return states[0]
-        mask = torch.cat([attn, attn.new_ones(b, n_gen)], dim=1)
-        position = mask.long().sum(dim=1, keepdim=True) - 1
-        last = self.llm.model(inputs_embeds=self.llm.embed(gen[:, -1:]), attention_mask=mask,
-                              position_ids=position, cache=out.cache, use_cache=True,
-                              output_hidden_states=True, return_dict=True).hidden_states[-1][:, -1]
-        answer_states = torch.stack(states[1:] + [last], dim=1)  # B x n_gen x D
-        lengths_t = torch.tensor(lengths, device=answer_states.device)
-        if token == "answer_mean":
-            answer = torch.arange(n_gen, device=answer_states.device)[None] < lengths_t[:, None]
-            return _masked_mean(answer_states, answer)
-        return answer_states[torch.arange(b, device=answer_states.device), lengths_t - 1]
-
     def _hidden_after_generation(self, emb, attn, gen, lengths) -> torch.Tensor:
-        """H at the detector's token after generation (same place as in training): prompt and answer
-        once more through the LLM (beam search, whose decoding states belong to other beams)."""
-        tp_len = emb.shape[1]
-        if self.settings["detector"].token == "prompt_end" or max(lengths) == 0:
-            full, mask = emb, attn
-            pos = torch.full((emb.shape[0],), tp_len - 1, device=emb.device)
-        else:
-            gmax = max(lengths)
-            gen_ids = gen[:, :gmax].clone()
-            gen_mask = torch.zeros_like(gen_ids, dtype=attn.dtype)
-            for i, n in enumerate(lengths):
-                gen_mask[i, :n] = 1
-            gen_ids[gen_mask == 0] = self.text_processor.pad_token_id
-            full = torch.cat([emb, self.llm.embed(gen_ids).to(emb.dtype)], dim=1)
-            mask = torch.cat([attn, gen_mask], dim=1)
-            pos = torch.tensor([tp_len + n - 1 for n in lengths], device=emb.device)
-        hidden = self.llm(full, mask).hidden_states[-1]
-        if self.settings["detector"].token == "answer_mean" and full is not emb:
-            answer = torch.cat([torch.zeros_like(attn), gen_mask], dim=1).bool()
-            return _masked_mean(hidden, answer)
-        return hidden[torch.arange(len(pos), device=pos.device), pos]
+        """H after generation, prompt and answer once more through the LLM (``HiddenReader``)."""
+        return self.hidden.after_generation(self.llm, self.text_processor.pad_token_id, emb, attn, gen, lengths)
 
     # =========================================================================================
     # Lightning hooks (evaluation files and metrics: hilmd.evaluation.callback.EvaluationWriter)

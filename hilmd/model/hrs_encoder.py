@@ -28,12 +28,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .registry import Registry
+from .registry import ConfigReader, Registry, config_keys, hf_config
 
 STRIDES = (8, 16, 32)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -213,66 +214,76 @@ def sincos_position(h: int, w: int, dim: int, device=None, dtype=None) -> torch.
     return code.permute(2, 0, 1).to(dtype)
 
 
-BACKBONES: Registry[Callable[[dict, str | None], nn.Module]] = Registry("spatial.encoder")
-"""``spatial.encoder`` -> ``factory(config, pretrained)`` of a multi-scale backbone (Table HRES).
+@dataclass(frozen=True)
+class BackboneSpec:
+    """One ``spatial.encoder`` (Table HRES): ``build(config, pretrained)`` -> a multi-scale backbone.
 
-``config`` holds kwargs of the random config (``HRSResNet`` widths/depths, ``ResNetConfig``,
-``ViTConfig``); ``pretrained`` is a local directory for ``from_pretrained``. Every backbone returns
-its feature maps finest first (1/8, 1/16, 1/32 of the input)."""
+    ``build`` gets ``spatial.config`` (a dict, ``{}`` when unset) and ``spatial.pretrained`` (a local
+    directory for ``from_pretrained``, or None). The module it returns has ``channels`` (the width
+    of each map) and ``forward(x) -> [maps]`` at ``strides`` of the input, finest first.
+    ``config``: what reads ``spatial.config`` (the preflight refuses a key it does not define);
+    ``pretrained``: whether it takes weights (``build_backbone`` refuses a path otherwise)."""
+
+    build: Callable[[dict, str | None], nn.Module]
+    config: ConfigReader | None = None
+    pretrained: bool = True
+    strides: tuple[int, ...] = STRIDES
 
 
-@BACKBONES.register("hrs_resnet")
+BACKBONES: Registry[BackboneSpec] = Registry("spatial.encoder", BackboneSpec)
+
+
 def _hrs_resnet(config: dict, pretrained: str | None) -> nn.Module:
-    if pretrained:
-        raise ValueError("hrs_resnet is the paper's CNN, trained from scratch; it has no pretrained weights")
     return HRSResNet(tuple(config.get("widths", (64, 128, 256, 512))), tuple(config.get("depths", (2, 2, 2, 2))))
 
 
-@BACKBONES.register("resnet50")
-def _resnet50(config: dict, pretrained: str | None) -> nn.Module:
-    return _hf_resnet([3, 4, 6, 3], config, pretrained)
+def _hf_resnet(depths: list[int]) -> Callable[[dict, str | None], nn.Module]:
+    def build(config: dict, pretrained: str | None) -> nn.Module:
+        from transformers import ResNetConfig, ResNetModel
+
+        if pretrained:
+            return HFResNetBackbone(ResNetModel.from_pretrained(pretrained))
+        kw = {"depths": depths, "layer_type": "bottleneck", "hidden_sizes": [256, 512, 1024, 2048]} | config
+        return HFResNetBackbone(ResNetModel(ResNetConfig(**kw)))
+
+    return build
 
 
-@BACKBONES.register("resnet101")
-def _resnet101(config: dict, pretrained: str | None) -> nn.Module:
-    return _hf_resnet([3, 4, 23, 3], config, pretrained)
+def _hf_vit(size: dict) -> Callable[[dict, str | None], nn.Module]:
+    def build(config: dict, pretrained: str | None) -> nn.Module:
+        from transformers import ViTConfig, ViTModel
+
+        if pretrained:
+            return HFViTBackbone(ViTModel.from_pretrained(pretrained, add_pooling_layer=False))
+        kw = size | {"patch_size": 16, "image_size": 224} | config
+        return HFViTBackbone(ViTModel(ViTConfig(**kw), add_pooling_layer=False))
+
+    return build
 
 
-def _hf_resnet(depths: list[int], config: dict, pretrained: str | None) -> nn.Module:
-    from transformers import ResNetConfig, ResNetModel
-
-    if pretrained:
-        return HFResNetBackbone(ResNetModel.from_pretrained(pretrained))
-    kw = {"depths": depths, "layer_type": "bottleneck", "hidden_sizes": [256, 512, 1024, 2048]} | config
-    return HFResNetBackbone(ResNetModel(ResNetConfig(**kw)))
-
-
-@BACKBONES.register("vit_b")
-def _vit_b(config: dict, pretrained: str | None) -> nn.Module:
-    size = {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072}
-    return _hf_vit(size, config, pretrained)
-
-
-@BACKBONES.register("vit_l")
-def _vit_l(config: dict, pretrained: str | None) -> nn.Module:
-    size = {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096}
-    return _hf_vit(size, config, pretrained)
-
-
-def _hf_vit(size: dict, config: dict, pretrained: str | None) -> nn.Module:
-    from transformers import ViTConfig, ViTModel
-
-    if pretrained:
-        return HFViTBackbone(ViTModel.from_pretrained(pretrained, add_pooling_layer=False))
-    kw = size | {"patch_size": 16, "image_size": 224} | config
-    return HFViTBackbone(ViTModel(ViTConfig(**kw), add_pooling_layer=False))
-
-
-@BACKBONES.register("none")
 def _patch_embed(config: dict, pretrained: str | None) -> nn.Module:   # "w/o HRES"
     return PatchEmbedBackbone(int(config.get("dim", 64)))
 
 
+BACKBONES.register("hrs_resnet", BackboneSpec(   # the paper's CNN, trained from scratch
+    _hrs_resnet, config_keys("HRSResNet", ("widths", "depths")), pretrained=False))
+BACKBONES.register("resnet50", BackboneSpec(_hf_resnet([3, 4, 6, 3]), hf_config("ResNetConfig")))
+BACKBONES.register("resnet101", BackboneSpec(_hf_resnet([3, 4, 23, 3]), hf_config("ResNetConfig")))
+BACKBONES.register("vit_b", BackboneSpec(_hf_vit(
+    {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12, "intermediate_size": 3072}),
+    hf_config("ViTConfig")))
+BACKBONES.register("vit_l", BackboneSpec(_hf_vit(
+    {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16, "intermediate_size": 4096}),
+    hf_config("ViTConfig")))
+BACKBONES.register("none", BackboneSpec(   # "w/o HRES": linear patch embeddings
+    _patch_embed, config_keys("PatchEmbedBackbone", ("dim",)), pretrained=False))
+
+
 def build_backbone(encoder: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
     """``spatial.encoder`` -> a multi-scale backbone (``BACKBONES``)."""
-    return BACKBONES.get(encoder)(dict(config or {}), pretrained)
+    spec = BACKBONES.get(encoder)
+    if pretrained and not spec.pretrained:
+        raise ValueError(f"spatial.encoder {encoder} is trained from scratch; it has no pretrained weights "
+                         f"(spatial.pretrained must be null; encoders that take weights: "
+                         f"{BACKBONES.listing(lambda e: e.pretrained)})")
+    return spec.build(dict(config or {}), pretrained)

@@ -24,6 +24,7 @@ is suppressed at generation.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -162,11 +163,20 @@ def build_tokenizer(path: str | None):
     return builtin_tokenizer()
 
 
-LANGUAGE_MODELS: Registry[Callable[[object], LanguageModel]] = Registry("llm.kind")
-"""``llm.kind`` -> ``factory(LLMSettings)`` of the ``LanguageModel`` (tokenizer included)."""
+@dataclass(frozen=True)
+class LanguageModelSpec:
+    """One ``llm.kind``: ``build(LLMSettings)`` -> the ``LanguageModel`` (tokenizer included).
+    ``pretrained``: whether it takes ``llm.pretrained`` weights (the meta builder leaves a path beside a
+    kind that takes none for the model to refuse). ``llm.config`` is read by ``AutoConfig``
+    (``model_type``), which the preflight checks."""
+
+    build: Callable[[object], LanguageModel]
+    pretrained: bool = True
 
 
-@LANGUAGE_MODELS.register("causal_lm")
+LANGUAGE_MODELS: Registry[LanguageModelSpec] = Registry("llm.kind", LanguageModelSpec)
+
+
 def _causal_lm(s) -> LanguageModel:
     """A pretrained causal LM from a local folder (Vicuna-7B, OPT-1.3B), or a random one of ``llm.config``."""
     pretrained = local_path(s.pretrained)
@@ -178,7 +188,6 @@ def _causal_lm(s) -> LanguageModel:
     return LanguageModel(lm, tokenizer, s.training, s.lora_r, s.lora_alpha, s.lora_dropout, s.lora_target_modules)
 
 
-@LANGUAGE_MODELS.register("text_decoder")
 def _text_decoder(s) -> LanguageModel:
     """Table generator's non-LLM caption decoder: a small decoder-only transformer trained from scratch."""
     if s.pretrained:
@@ -189,3 +198,7 @@ def _text_decoder(s) -> LanguageModel:
     tokenizer = build_tokenizer(local_path(s.tokenizer))
     lm = build_causal_lm(s.config, None, vocab_size=len(tokenizer), dtype=s.dtype)
     return LanguageModel(lm, tokenizer, "full")
+
+
+LANGUAGE_MODELS.register("causal_lm", LanguageModelSpec(_causal_lm))
+LANGUAGE_MODELS.register("text_decoder", LanguageModelSpec(_text_decoder, pretrained=False))

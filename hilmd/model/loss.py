@@ -1,14 +1,20 @@
-"""The training objective (paper Eq. 6): L = L_cap + lambda_det * (L_act + L_box [+ w_giou L_giou]).
+"""The training objective (paper Eq. 6): L = L_cap + lambda_det * sum_k w_k L_k.
 
-``giou_weight`` (not in the paper, whose L_box is L1 alone; default 0) adds DETR's generalized-IoU
-term to L_det (``detector.py`` says why the tiny scale uses it).
+The L_k are the detector head's loss terms, w_k their weights (DETR's weight dict): the head's
+defaults (its ``DetectorSpec.loss_weights``; the paper's head: L_act and L_box by 1) updated by
+``loss.weights`` (``term_weights``). lambda_det stays the paper's one knob of L_det's share. A term
+of weight 0 is not computed. ``loss.giou_weight`` (kept for the configs that set it, e.g. the tiny
+scale's 2.0) is ``loss.weights: {loss_giou: w}`` under another name: DETR's generalized-IoU term
+beside the L1 (not in the paper, whose L_box is L1 alone; ``detector.py`` says why the tiny scale
+uses it).
 
 * L_cap: cross-entropy of the LLM's next-token prediction on the answer tokens only (``labels``
   is -100 on the visual placeholders, the prompt and padding); mean over supervised tokens.
 * L_act, L_box: the detector's losses (``detector.py``), over samples that have a box.
 
 Returned as a named dict (DETR style): ``loss``, ``loss_cap`` and, when a detector head exists,
-``loss_act`` and ``loss_box``, weighted by ``weights()``; a term of weight 0 is not in ``loss``.
+its terms (``loss_act``, ``loss_box``, ...), weighted by ``weights()``; a term the mode turns off
+is not in ``loss``.
 
 ``mode`` (Table joint): ``joint`` trains both tasks in one model, L_det's gradient flowing into
 everything that produced H and I. The paper's "independent" row is two separately trained models,
@@ -16,12 +22,14 @@ one per task: ``caption_only`` trains on L_cap alone (the detector's weights are
 does not run its detector in training: the head stays at its initialisation and is frozen),
 ``detection_only`` on lambda_det * L_det alone (L_cap's weight is 0: it is computed detached, for
 the log only; the LLM still runs teacher-forced to give H). ``HiLMD`` freezes what its mode's
-objective cannot reach (``HiLMD._objective_reaches``), so every trainable parameter gets a gradient.
+objective cannot reach (``hilmd.model.policy``), so every trainable parameter gets a gradient.
 The sweep's "independent" row takes the captions of the first and the boxes of the second
 (``hilmd.sweeps``: a ``compose`` row).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import torch
 import torch.nn.functional as F
@@ -31,23 +39,55 @@ from hilmd.text import IGNORE_INDEX
 MODES = ("joint", "caption_only", "detection_only")
 
 
+def term_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | None = None,
+                 giou_weight: float = 0.0, who: str = "the detector") -> dict[str, float]:
+    """The weights w_k of a head's loss terms: its ``defaults`` (``DetectorSpec.loss_weights``),
+    ``loss.giou_weight`` > 0 as the weight of ``loss_giou`` (the same setting under its old name: one
+    of the two), then ``loss.weights``. A key the head has no term for is an error naming its terms;
+    so is a weight below 0."""
+    if giou_weight < 0:
+        raise ValueError(f"loss.giou_weight must be >= 0, got {giou_weight}")
+    out = dict(defaults)
+    given = dict(weights or {})
+    if giou_weight > 0:
+        if "loss_giou" not in out:
+            raise ValueError(f"loss.giou_weight: {who} has no loss_giou term (its terms: {', '.join(out)})")
+        if "loss_giou" in given and float(given["loss_giou"]) != float(giou_weight):
+            raise ValueError(f"loss.giou_weight ({giou_weight}) and loss.weights.loss_giou ({given['loss_giou']}) "
+                             "are the same weight: set one of them")
+        out["loss_giou"] = float(giou_weight)
+    for k, w in given.items():
+        if k == "loss_cap":
+            raise ValueError("loss.weights.loss_cap: L_cap's weight is 1 (Eq. 6); lambda_det scales L_det against it")
+        if k not in out:
+            raise ValueError(f"loss.weights.{k}: {who} has no such loss term (its terms: {', '.join(out) or 'none'})")
+        if not float(w) >= 0:
+            raise ValueError(f"loss.weights.{k} must be >= 0, got {w}")
+        out[k] = float(w)
+    return out
+
+
 class Criterion:
-    """Weights the named losses (DETR style): L_cap by 1, each of the detector's ``loss_terms`` by
-    lambda_det (``loss_giou`` by lambda_det * giou_weight); ``mode`` zeroes one task's weights. A
-    loss without a weight is an error."""
+    """Weights the named losses (DETR style): L_cap by 1, each detector term k by lambda_det * w_k;
+    ``mode`` zeroes one task's weights. A loss without a weight is an error.
+
+    ``term_weights``: {term: w_k} of the head's computed terms (``term_weights()``). Without it the
+    terms are ``detector_terms`` (null: every term a head of this package can return), each weighted
+    1 and ``loss_giou`` by ``giou_weight``."""
 
     def __init__(self, lambda_det: float = 2.0, mode: str = "joint", giou_weight: float = 0.0,
-                 detector_terms: tuple[str, ...] | None = None):
+                 detector_terms: tuple[str, ...] | None = None, term_weights: Mapping[str, float] | None = None):
         if mode not in MODES:
             raise ValueError(f"loss.mode must be {' | '.join(MODES)}, got {mode!r}")
         if giou_weight < 0:
             raise ValueError(f"loss.giou_weight must be >= 0, got {giou_weight}")
         self.lambda_det = float(lambda_det)
         self.mode = mode
-        self.giou_weight = float(giou_weight)
-        # null: every term a detector of this package can return (the weights of the unused ones never count)
-        self.detector_terms = tuple(detector_terms) if detector_terms is not None else (
-            "loss_act", "loss_box", "loss_giou")
+        if term_weights is None:
+            terms = tuple(detector_terms) if detector_terms is not None else ("loss_act", "loss_box", "loss_giou")
+            term_weights = {k: float(giou_weight) if k == "loss_giou" else 1.0 for k in terms}
+        self.term_weights = dict(term_weights)
+        self.detector_terms = tuple(self.term_weights)
 
     @property
     def trains_caption(self) -> bool:
@@ -60,10 +100,9 @@ class Criterion:
         return self.mode != "caption_only"
 
     def weights(self) -> dict[str, float]:
-        scale = {"loss_giou": self.giou_weight}
         det = self.lambda_det if self.trains_detector else 0.0
         return ({"loss_cap": 1.0 if self.trains_caption else 0.0}
-                | {k: det * scale.get(k, 1.0) for k in self.detector_terms})
+                | {k: det * w for k, w in self.term_weights.items()})
 
     def off_terms(self) -> set[str]:
         """The losses ``mode`` leaves out of the objective (weight 0, never summed into ``loss``)."""

@@ -35,7 +35,7 @@ from typing import Protocol
 import torch
 from torch import nn
 
-from .registry import Registry
+from .registry import ConfigReader, Registry, hf_config
 
 EXTRA_FILE = "hilmd_projection.safetensors"
 
@@ -68,7 +68,20 @@ class ProjectionInputs:
     instruct_pretrained: str | None = None
 
 
-PROJECTIONS: Registry[Callable[[ProjectionInputs], nn.Module]] = Registry("projection.type")
+@dataclass(frozen=True)
+class ProjectionSpec:
+    """One ``projection.type``: ``build(ProjectionInputs)`` -> a ``Projection``. ``config``: what reads
+    ``projection.config`` (the preflight's unknown-key check; None: the type reads no config).
+    ``reads``: the path settings of ``ProjectionSettings`` it reads; ``HiLMD`` resolves those (and
+    ``instruct_pretrained`` when ``instruction_aware``) and hands it None for the others, so an unset
+    ``$VAR`` in a path the type never reads is no error."""
+
+    build: Callable[[ProjectionInputs], nn.Module]
+    config: ConfigReader | None = None
+    reads: tuple[str, ...] = ("pretrained", "proj_pretrained")
+
+
+PROJECTIONS: Registry[ProjectionSpec] = Registry("projection.type", ProjectionSpec)
 
 
 def load_extra(folder: str | Path, required: Sequence[str], optional: Sequence[str] = ()) -> dict[str, torch.Tensor]:
@@ -156,7 +169,6 @@ class LinearProjection(nn.Module):
         return self.proj(v)
 
 
-@PROJECTIONS.register("linear")
 def _linear(x: ProjectionInputs) -> nn.Module:
     if x.settings.instruction_aware:
         raise ValueError("projection.instruction_aware needs projection.type: qformer")
@@ -167,6 +179,9 @@ def _linear(x: ProjectionInputs) -> nn.Module:
     if x.proj_pretrained:
         proj.load_pretrained(x.proj_pretrained)
     return proj
+
+
+PROJECTIONS.register("linear", ProjectionSpec(_linear))
 
 
 # =============================================================================================
@@ -281,7 +296,6 @@ def _frozen(settings) -> bool:
     return settings.frozen if settings.frozen is not None else bool(settings.pretrained)
 
 
-@PROJECTIONS.register("qformer")
 def _qformer(x: ProjectionInputs) -> nn.Module:
     s = x.settings
     # InstructBLIP's instruction-aware Q-Former is another release than BLIP-2's: its own folder
@@ -297,6 +311,9 @@ def _qformer(x: ProjectionInputs) -> nn.Module:
     if x.proj_pretrained:                      # an aligned map given apart wins over the folder's
         load_linear(proj.proj, x.proj_pretrained)
     return proj
+
+
+PROJECTIONS.register("qformer", ProjectionSpec(_qformer, hf_config("Blip2QFormerConfig")))
 
 
 # =============================================================================================
@@ -366,7 +383,6 @@ class VideoQFormerProjection(nn.Module):
         return self.proj(out)
 
 
-@PROJECTIONS.register("video_qformer")
 def _video_qformer(x: ProjectionInputs) -> nn.Module:
     s = x.settings
     if s.instruction_aware:
@@ -385,3 +401,7 @@ def _video_qformer(x: ProjectionInputs) -> nn.Module:
     if x.proj_pretrained:
         load_linear(out.proj, x.proj_pretrained)
     return out
+
+
+PROJECTIONS.register("video_qformer", ProjectionSpec(
+    _video_qformer, hf_config("Blip2QFormerConfig"), reads=("pretrained", "proj_pretrained", "video_pretrained")))

@@ -13,28 +13,31 @@ from typing import Literal
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
 
 from .detector import DETECTORS
+from .hidden import TOKENS
 from .hrs_encoder import BACKBONES
 from .llm import LANGUAGE_MODELS
 from .projection import PROJECTIONS
+from .registry import name_type
 from .vision import VISION_TOWERS
 
-# The values of the settings that pick a part are the names of its registry: one source, and the
-# CLI refuses any other value with the allowed list.
-VisionKind = Literal[VISION_TOWERS.names()]
-SpatialEncoder = Literal[BACKBONES.names()]
-ProjectionType = Literal[PROJECTIONS.names()]
-LLMKind = Literal[LANGUAGE_MODELS.names()]
-DetectorType = Literal[DETECTORS.names()]
-# (settings class, field) -> the registry that holds its values: HiLMD checks these against the live
-# registry, so a part registered after import (a plug-in, a test) builds from Python as well.
+# The settings that pick a part hold a name of its registry, checked against the live registry when
+# a value is parsed (CLI) or a model is built (Python): one source, and a wrong value is refused with
+# the allowed list, a part registered after import (a plug-in, a test) included.
+VisionKind = name_type(VISION_TOWERS, "VisionKind", __name__)
+SpatialEncoder = name_type(BACKBONES, "SpatialEncoder", __name__)
+ProjectionType = name_type(PROJECTIONS, "ProjectionType", __name__)
+LLMKind = name_type(LANGUAGE_MODELS, "LLMKind", __name__)
+DetectorType = name_type(DETECTORS, "DetectorType", __name__)
+DetectorToken = name_type(TOKENS, "DetectorToken", __name__)
+# (settings class, field) -> the registry that holds its values
 REGISTRY_FIELDS = {("VisionSettings", "kind"): VISION_TOWERS, ("SpatialSettings", "encoder"): BACKBONES,
                    ("ProjectionSettings", "type"): PROJECTIONS, ("LLMSettings", "kind"): LANGUAGE_MODELS,
-                   ("DetectorSettings", "type"): DETECTORS}
+                   ("DetectorSettings", "type"): DETECTORS, ("DetectorSettings", "token"): TOKENS}
 
 
 @dataclass
 class VisionSettings:
-    kind: VisionKind = "clip"                   # clip | blip2 (EVA-CLIP ViT-g of BLIP-2 / MiniGPT-4)
+    kind: VisionKind = "clip"                   # a VISION_TOWERS name (vision.py)
     pretrained: str | None = None               # local directory for from_pretrained
     config: dict | None = None                  # kwargs of a random CLIPVisionConfig / Blip2VisionConfig
     num_frames: int = 5                         # L frames per clip (must match the data's num_frames)
@@ -51,9 +54,9 @@ class VisionSettings:
 @dataclass
 class SpatialSettings:
     enabled: bool = True                        # the spatial perception stream ("+SPS"); off builds nothing
-    encoder: SpatialEncoder = "hrs_resnet"      # hrs_resnet | resnet50 | resnet101 | vit_b | vit_l | none
+    encoder: SpatialEncoder = "hrs_resnet"      # a BACKBONES name (hrs_encoder.py)
     pretrained: str | None = None
-    config: dict | None = None                  # hrs_resnet: widths, depths; else ResNetConfig / ViTConfig kwargs
+    config: dict | None = None                  # kwargs of the backbone's random config (its spec's `config`)
     num_scales: int = 3                         # 1 | 2 | 3 (the finest first: I_1, I_1+I_2, all)
     dim: int = 256                              # width of the spatial tokens I
     num_p_adapters: int = 3                     # 0..4 (0 = "w/o P"), placed uniformly over the ViT blocks
@@ -64,7 +67,7 @@ class SpatialSettings:
 
 @dataclass
 class ProjectionSettings:
-    type: ProjectionType = "linear"             # linear | qformer | video_qformer (Video-LLaMA)
+    type: ProjectionType = "linear"             # a PROJECTIONS name (projection.py)
     num_query_tokens: int = 32
     config: dict | None = None                  # kwargs of a random Blip2QFormerConfig (InstructBlipQFormerConfig)
     pretrained: str | None = None               # the Q-Former types: a converted Q-Former folder
@@ -80,7 +83,7 @@ class ProjectionSettings:
 
 @dataclass
 class LLMSettings:
-    kind: LLMKind = "causal_lm"                 # causal_lm | text_decoder (non-LLM decoder from scratch)
+    kind: LLMKind = "causal_lm"                 # a LANGUAGE_MODELS name (llm.py)
     pretrained: str | None = None
     config: dict | None = None                  # kwargs of a random AutoConfig (model_type, sizes)
     tokenizer: str | None = None                # local path; null: pretrained's, else the built-in one
@@ -94,9 +97,9 @@ class LLMSettings:
 
 @dataclass
 class DetectorSettings:
-    type: DetectorType = "query_aware"          # query_aware | detr | mlp | llm_numeric | llm_vocab
+    type: DetectorType = "query_aware"          # a DETECTORS name (detector.py)
     source: Literal["auto", "hrs", "visual_tokens"] = "auto"
-    token: Literal["answer_end", "answer_mean", "prompt_end"] = "answer_end"   # answer_end: the answer's eos
+    token: DetectorToken = "answer_end"         # where H is read: a TOKENS name (hidden.py; answer_end: the answer's eos)
     dim: int = 256
     num_heads: int = 8
     box_loss: Literal["per_scale", "weighted"] = "per_scale"
@@ -109,7 +112,9 @@ class LossSettings:
     lambda_det: float = 2.0
     # joint (Eq. 6) | one task of Table joint's "independent" row: L_cap alone | lambda_det * L_det alone
     mode: Literal["joint", "caption_only", "detection_only"] = "joint"
-    giou_weight: float = 0.0                    # GIoU term in L_det beside the paper's L1 (0: the paper)
+    # {term: w_k} over the detector head's defaults (its spec's loss_weights): L = L_cap + lambda_det sum_k w_k L_k
+    weights: dict[str, float] | None = None
+    giou_weight: float = 0.0                    # = weights.loss_giou (kept for the configs that set it; 0: the paper)
 
 
 @dataclass

@@ -29,24 +29,41 @@ import torch.utils.checkpoint
 from torch import nn
 
 from .p_adapter import PAdapter
-from .registry import Registry
+from .registry import ConfigReader, Registry, hf_config
 from .st_adapter import STAdapter
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
 
-VISION_TOWERS: Registry[VisionTower] = Registry("vision.kind")
+def _encoder_layers(vit: nn.Module) -> nn.ModuleList:
+    return vit.encoder.layers
+
+
+def _hidden_size(vit: nn.Module) -> int:
+    return vit.config.hidden_size
 
 
 @dataclass(frozen=True)
 class VisionTower:
-    """A ViT the temporal stream can carry: how to build it, and whether its ``last_hidden_state``
-    still needs the tower's final LayerNorm (CLIP applies it to CLS only; BLIP-2's vision model
-    applies ``post_layernorm``, i.e. BLIP-2 / MiniGPT-4's ``ln_vision``, to every token)."""
+    """A ViT the temporal stream can carry (``vision.kind``).
+
+    ``build(config, pretrained)``: a random tower of ``vision.config`` kwargs or ``from_pretrained``
+    of a local directory. ``final_norm_on_tokens``: whether its ``last_hidden_state`` still needs the
+    tower's ``post_layernorm`` (CLIP applies it to CLS only; BLIP-2's vision model, i.e. BLIP-2 /
+    MiniGPT-4's ``ln_vision``, to every token). The hook points: ``blocks(vit)``, the transformer
+    blocks the ST- / P-Adapters hook (in order); ``hidden_size(vit)``, their width C. The tower also
+    has ``config.image_size`` / ``config.patch_size`` and takes ``pixel_values`` (and
+    ``interpolate_pos_encoding``). ``config``: what reads ``vision.config`` (the preflight's check)."""
 
     build: Callable[[dict | None, str | None], nn.Module]
-    final_norm_on_tokens: bool
+    final_norm_on_tokens: bool = False
+    config: ConfigReader | None = None
+    blocks: Callable[[nn.Module], nn.ModuleList] = _encoder_layers
+    hidden_size: Callable[[nn.Module], int] = _hidden_size
+
+
+VISION_TOWERS: Registry[VisionTower] = Registry("vision.kind", VisionTower)
 
 
 def _clip(config: dict | None, pretrained: str | None) -> nn.Module:
@@ -65,8 +82,9 @@ def _blip2(config: dict | None, pretrained: str | None) -> nn.Module:
     return Blip2VisionModel(Blip2VisionConfig(**(config or {})))
 
 
-VISION_TOWERS.register("clip", VisionTower(_clip, final_norm_on_tokens=True))
-VISION_TOWERS.register("blip2", VisionTower(_blip2, final_norm_on_tokens=False))   # EVA-CLIP ViT-g/14
+VISION_TOWERS.register("clip", VisionTower(_clip, final_norm_on_tokens=True, config=hf_config("CLIPVisionConfig")))
+VISION_TOWERS.register("blip2", VisionTower(   # EVA-CLIP ViT-g/14
+    _blip2, final_norm_on_tokens=False, config=hf_config("Blip2VisionConfig")))
 
 
 def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
@@ -101,15 +119,16 @@ class TemporalStream(nn.Module):
         super().__init__()
         self.vit = vit
         self.kind = kind
-        self.final_norm = VISION_TOWERS.get(kind).final_norm_on_tokens
+        tower = VISION_TOWERS.get(kind)
+        self.final_norm = tower.final_norm_on_tokens
         cfg = vit.config
-        self.dim = cfg.hidden_size
+        self.dim = tower.hidden_size(vit)
         # input_size: the frame size the ViT runs at; another size than the tower's own interpolates
         # its position embeddings (the baseline fed a higher-resolution video, Fig. compare).
         self.image_size = int(input_size or cfg.image_size)
         self.interpolate = self.image_size != cfg.image_size
         self.grid = self.image_size // cfg.patch_size
-        layers = vit.encoder.layers
+        layers = tower.blocks(vit)
         n_blocks = len(layers)
         # video: every frame through the tower; null follows st_adapter (no ST-Adapters: the last frame,
         # the image-only baselines); true without ST-Adapters is Video-LLaMA (frames apart in the ViT).

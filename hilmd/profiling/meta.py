@@ -14,9 +14,9 @@ built-in BPE padded with unused entries), so that the embedding matrix, the LM h
 ``<image>`` / ``<bin_k>`` tokens get the ids and shapes the real tokenizer gives them.
 
 What the rewrite keeps: the rules that depend on a path being set. ``projection.frozen: null``
-(frozen iff pretrained) becomes the explicit value; a path the model refuses (``llm.kind:
-text_decoder`` or ``spatial.encoder: hrs_resnet`` beside a path) is left in place so that the
-model raises its own error. A path of no known architecture raises :class:`UnknownWeights`
+(frozen iff pretrained) becomes the explicit value; a path the model refuses (beside an
+``llm.kind`` or ``spatial.encoder`` whose spec says ``pretrained: False``) is left in place so
+that the model raises its own error. A path of no known architecture raises :class:`UnknownWeights`
 naming the key; add its architecture to ``ARCHITECTURES``.
 """
 
@@ -287,11 +287,21 @@ def without_weights(
     return args, done
 
 
+def _spec(group: str, g: dict):
+    """The registry spec the settings group ``g`` names (its setting's default where unset)."""
+    from hilmd.model import settings
+
+    cls, field_name = {"llm": ("LLMSettings", "kind"), "spatial": ("SpatialSettings", "encoder")}[group]
+    registry = settings.REGISTRY_FIELDS[(cls, field_name)]
+    name = g.get(field_name, getattr(getattr(settings, cls), field_name))
+    return registry.get(name) if name in registry else None   # (an unknown name: the model refuses it)
+
+
 def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root) -> bool:
     """Replace ``g[name]`` in place; False where the path is left for the model to refuse."""
     if group == "llm":
-        if g.get("kind", "causal_lm") == "text_decoder" and name == "pretrained":
-            return False  # HiLMD: "text_decoder is trained from scratch: llm.pretrained must be null"
+        if name == "pretrained" and getattr(_spec("llm", g), "pretrained", True) is False:
+            return False  # a kind trained from scratch: HiLMD says "llm.pretrained must be null"
         if name == "pretrained":
             g["config"] = dict(arch.config)
             g["pretrained"] = None
@@ -301,20 +311,15 @@ def _rewrite(g: dict, group: str, name: str, arch: Architecture, tokenizer_root)
             g["tokenizer"] = stand_in_tokenizer(arch.vocab or arch.config["vocab_size"], tokenizer_root)
         return True
     if group == "spatial":
-        if g.get("encoder", "hrs_resnet") not in ("resnet50", "resnet101", "vit_b", "vit_l"):
-            return False  # hrs_resnet / none take no weights: the model says so
+        if getattr(_spec("spatial", g), "pretrained", True) is False:
+            return False  # an encoder that takes no weights: the model says so
         if arch.encoder != g.get("encoder"):
             raise UnknownWeights(
                 f"model.init_args.spatial.pretrained: {arch.name} weights for spatial.encoder "
                 f"{g.get('encoder')!r}"
             )
-    if (
-        group == "projection"
-        and name == "pretrained"
-        and g.get("type") != "linear"
-        and g.get("frozen") is None
-    ):
-        g["frozen"] = True  # frozen iff pretrained, and it was
+    if group == "projection" and name == "pretrained" and g.get("frozen") is None:
+        g["frozen"] = True  # frozen iff pretrained, and it was (a type without a folder of its own ignores it)
     if arch.config_key:
         g[arch.config_key] = dict(arch.config)
     g.update(arch.extra)

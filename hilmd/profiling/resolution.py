@@ -1,7 +1,7 @@
 """FLOPs and training memory against input resolution: the real HiLMD at paper size (Fig. compare).
 
     python -m hilmd.profile --resolutions 224 336 400 448 672 1000 [--counting flops|macs]
-        [--hrs-encoder hrs_resnet|resnet50|...] [--text full|visual] [--json] [--out results/profile]
+        [--hrs-encoder NAME (hilmd.model.hrs_encoder.BACKBONES)] [--text full|visual] [--json] [--out results/profile]
     python -m hilmd.profile --params
     python -m hilmd.profile --reading        # which counting reproduces the paper's numbers
 
@@ -84,8 +84,10 @@ def row_overrides(
         ]
         if hrs_encoder:
             out += [f"--model.init_args.spatial.encoder={hrs_encoder}"]
-            if hrs_encoder != "hrs_resnet":  # the paper CNN's widths / depths are no ResNetConfig / ViTConfig
-                out += ["--model.init_args.spatial.config={}"]  # (=null does not parse for dict | None)
+            from hilmd.model.settings import SpatialSettings
+
+            if hrs_encoder != SpatialSettings.encoder:  # the config's spatial.config is its encoder's (the paper
+                out += ["--model.init_args.spatial.config={}"]  # CNN's widths / depths); =null does not parse
     else:
         raise ValueError(f"kind must be baseline | hilmd, got {kind!r}")
     return out + [f"--model.init_args.llm.training={training}"]
@@ -440,6 +442,13 @@ def write_outputs(rows: list[dict], counting: str, out: Path) -> None:
     plot(rows, counting, out / "resolution_cost.png")
 
 
+def _backbones() -> tuple[str, ...]:
+    """The ``--hrs-encoder`` choices: the names registered when the command runs."""
+    from hilmd.model.hrs_encoder import BACKBONES
+
+    return BACKBONES.names()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilmd.profile", description=__doc__.split("\n")[0])
     p.add_argument("--resolutions", type=int, nargs="+", default=[224, 336, 400, 448, 672, 1000])
@@ -469,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--hrs-encoder",
         default=None,
-        choices=["hrs_resnet", "resnet50", "resnet101", "vit_b", "vit_l"],
+        choices=_backbones(),
         help="HRS encoder of the hilmd rows (default: configs/hilmd.yaml's, the paper's CNN)",
     )
     args = p.parse_args(argv)

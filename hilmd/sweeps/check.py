@@ -169,41 +169,20 @@ def unknown_config_keys(init_args: dict[str, Any]) -> list[tuple[str, list[str],
     vision, spatial = init_args.get("vision") or {}, init_args.get("spatial") or {}
     projection, llm = init_args.get("projection") or {}, init_args.get("llm") or {}
     if vision.get("config") and not vision.get("pretrained"):
-        from transformers import Blip2VisionConfig, CLIPVisionConfig
+        from hilmd.model.vision import VISION_TOWERS
 
-        cls = {"clip": CLIPVisionConfig, "blip2": Blip2VisionConfig}.get(vision.get("kind"))
-        if cls is not None:
-            out.append(("model.init_args.vision.config", _unknown(cls, vision["config"]), cls.__name__))
+        _check_keys(out, VISION_TOWERS, vision.get("kind", _default("VisionSettings", "kind")),
+                    "model.init_args.vision.config", vision["config"])
     if spatial.get("enabled", True) and spatial.get("config") and not spatial.get("pretrained"):
-        encoder = spatial.get("encoder", "hrs_resnet")
-        known: set[str] | None = None
-        name = encoder
-        if encoder == "hrs_resnet":
-            known = {"widths", "depths"}
-        elif encoder == "none":
-            known = {"dim"}
-        elif encoder in ("resnet50", "resnet101", "vit_b", "vit_l"):
-            from transformers import ResNetConfig, ViTConfig
+        from hilmd.model.hrs_encoder import BACKBONES
 
-            cls = ResNetConfig if encoder.startswith("resnet") else ViTConfig
-            known, name = _known(cls), cls.__name__
-        if known is not None:
-            bad = sorted(set(spatial["config"]) - known)
-            out.append(("model.init_args.spatial.config", bad, f"{name} (spatial.encoder {encoder})"))
-    if (
-        projection.get("type", "linear") != "linear"
-        and projection.get("config")
-        and not projection.get("pretrained")
-    ):
-        from transformers import Blip2QFormerConfig
+        _check_keys(out, BACKBONES, spatial.get("encoder", _default("SpatialSettings", "encoder")),
+                    "model.init_args.spatial.config", spatial["config"])
+    if projection.get("config") and not projection.get("pretrained"):
+        from hilmd.model.projection import PROJECTIONS
 
-        out.append(
-            (
-                "model.init_args.projection.config",
-                _unknown(Blip2QFormerConfig, projection["config"]),
-                "Blip2QFormerConfig",
-            )
-        )
+        _check_keys(out, PROJECTIONS, projection.get("type", _default("ProjectionSettings", "type")),
+                    "model.init_args.projection.config", projection["config"])
     if llm.get("config") and not llm.get("pretrained"):
         from transformers import CONFIG_MAPPING
 
@@ -214,6 +193,26 @@ def unknown_config_keys(init_args: dict[str, Any]) -> list[tuple[str, list[str],
                 ("model.init_args.llm.config", _unknown(cls, llm["config"], {"model_type"}), cls.__name__)
             )
     return [(k, bad, what) for k, bad, what in out if bad]
+
+
+def _default(settings_class: str, field: str) -> str:
+    from hilmd.model import settings
+
+    return getattr(getattr(settings, settings_class)(), field)
+
+
+def _check_keys(out: list, registry, name: str, key: str, config: dict) -> None:
+    """The keys of ``config`` the spec of ``registry[name]`` does not accept, appended to ``out``
+    (a part whose spec names no config reader is not checked; an unknown name the model refuses)."""
+    if name not in registry or registry.get(name).config is None:
+        return
+    reader = registry.get(name).config
+    accepted = reader.load()
+    if isinstance(accepted, type):
+        bad, what = _unknown(accepted, config), accepted.__name__
+    else:
+        bad, what = sorted(set(config) - set(accepted)), reader.name
+    out.append((key, bad, f"{what} ({registry.kind} {name})"))
 
 
 def _known(cls) -> set[str]:
