@@ -44,9 +44,10 @@ def test_every_registered_part_builds():
         if spec.pretrained is False:
             with pytest.raises(ValueError, match="no pretrained weights"):
                 build_backbone(enc, {}, "/some/folder")
-    for enc, spec in BACKBONES.items():   # and inside a model (the from-scratch ones: at the smoke sizes)
-        if spec.pretrained is False:
-            assert type(tiny_model(spatial={"encoder": enc}).spatial_encoder.backbone) is type(build_backbone(enc, {}))
+    for enc, spec in BACKBONES.items():   # and inside a model (the from-scratch ones: small enough on CPU)
+        if spec.pretrained is False:   # (config {}: the smoke sizes' spatial.config is the paper CNN's)
+            m = tiny_model(spatial={"encoder": enc, "config": {}})
+            assert type(m.spatial_encoder.backbone) is type(build_backbone(enc, {}))
     for det in DETECTORS.names():
         m = tiny_model(detector={"type": det})
         assert (m.detector is None) == (DETECTORS.get(det).build is None)
