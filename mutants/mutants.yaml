@@ -201,3 +201,31 @@
   original: "    if threads != torch.get_num_threads():"
   replacement: "    if True:"
   tests: [tests/test_cli_logging.py]
+
+- id: loss-weights-ignored
+  why: "loss.weights is dropped: every head term keeps its spec's default weight"
+  file: hilmd/model/build.py
+  original: "weights = term_weights(det_spec.loss_weights, loss.weights, loss.giou_weight,"
+  replacement: "weights = term_weights(det_spec.loss_weights, None, loss.giou_weight,"
+  tests: [tests/test_model_loss_weights.py]
+
+- id: giou-weight-not-mapped
+  why: "loss.giou_weight turns the GIoU term on but no longer sets its weight (the tiny scale's 2.0 would become 1)"
+  file: hilmd/model/loss.py
+  original: "        out[\"loss_giou\"] = float(giou_weight)"
+  replacement: "        out[\"loss_giou\"] = 1.0"
+  tests: [tests/test_model_loss_weights.py]
+
+- id: settings-names-frozen-at-import
+  why: "detector.type is typed by the names registered at import (a Literal), so a part registered later is no CLI choice"
+  file: hilmd/model/settings.py
+  original: "DetectorType = name_type(DETECTORS, \"DetectorType\", __name__)"
+  replacement: "DetectorType = __import__(\"typing\").Literal[DETECTORS.names()]"
+  tests: [tests/test_model_registry.py]
+
+- id: preflight-keys-per-name
+  why: "the preflight's unknown-key check knows only the encoders named in it (a new backbone's misspelt key passes)"
+  file: hilmd/sweeps/check.py
+  original: "    if name not in registry or registry.get(name).config is None:"
+  replacement: "    if name not in (\"hrs_resnet\", \"none\") or registry.get(name).config is None:"
+  tests: [tests/test_sweep_check.py]

@@ -229,6 +229,10 @@ class BackboneSpec:
     pretrained: bool = True
     strides: tuple[int, ...] = STRIDES
 
+    def __call__(self, *args, **kwargs):
+        """The entry called as the bare factory it was before it was a spec (``REG.get(name)(...)``)."""
+        return self.build(*args, **kwargs)
+
 
 BACKBONES: Registry[BackboneSpec] = Registry("spatial.encoder", BackboneSpec)
 

@@ -173,6 +173,10 @@ class LanguageModelSpec:
     build: Callable[[object], LanguageModel]
     pretrained: bool = True
 
+    def __call__(self, *args, **kwargs):
+        """The entry called as the bare factory it was before it was a spec (``REG.get(name)(...)``)."""
+        return self.build(*args, **kwargs)
+
 
 LANGUAGE_MODELS: Registry[LanguageModelSpec] = Registry("llm.kind", LanguageModelSpec)
 

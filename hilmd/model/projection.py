@@ -80,6 +80,10 @@ class ProjectionSpec:
     config: ConfigReader | None = None
     reads: tuple[str, ...] = ("pretrained", "proj_pretrained")
 
+    def __call__(self, *args, **kwargs):
+        """The entry called as the bare factory it was before it was a spec (``REG.get(name)(...)``)."""
+        return self.build(*args, **kwargs)
+
 
 PROJECTIONS: Registry[ProjectionSpec] = Registry("projection.type", ProjectionSpec)
 
