@@ -201,3 +201,35 @@
   original: "    if threads != torch.get_num_threads():"
   replacement: "    if True:"
   tests: [tests/test_cli_logging.py]
+
+- id: qwen-packed-tokens-attend-another-clips-i
+  why: "Qwen2.5-VL's packed batch: every token's P-Adapter attends to clip 0's spatial tokens I"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: |-
+    if self._entry_sample is None:
+                return entry
+  replacement: |-
+    if self._entry_sample is None:
+                return torch.zeros_like(entry)
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-window-order-ignored
+  why: "Qwen2.5-VL's tokens are taken in patch order although the tower runs its blocks in window order (a temporal adapter with spatial extent mixes the wrong neighbours)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "return places[window_permutation(grid_thw, vision_config)]"
+  replacement: "return places"
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-alpha-zero-not-identity
+  why: "Qwen2.5-VL's P-Adapters are built ungated, so alpha = 0 does not give transformers' own forward"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "p = {k: PAdapter(dim, spatial_dim, num_heads, gated=alpha_gate) for k in blocks}"
+  replacement: "p = {k: PAdapter(dim, spatial_dim, num_heads, gated=False) for k in blocks}"
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-image-token-count
+  why: "Qwen2.5-VL's visual tokens per clip counted without the 2x2 merge (t*h*w/m instead of t*h*w/m^2)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "return grid_thw.prod(-1) // (merge * merge)"
+  replacement: "return grid_thw.prod(-1) // merge"
+  tests: [tests/test_qwen2_5_vl.py]
