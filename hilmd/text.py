@@ -30,6 +30,36 @@ DEFAULT_TEMPLATE = "###Human: <Img>{image}</Img> {prompt} ###Assistant: "
 IMAGE_TOKEN = "<image>"
 IGNORE_INDEX = -100
 
+
+@dataclass(frozen=True)
+class ChatTemplate:
+    """A base's prompt format: ``text`` with ``{image}`` (the visual placeholders) and ``{prompt}``,
+    followed by the answer, which ends with the token ``answer_end`` (None: the tokenizer's eos).
+    That token closes every supervised answer, stops generation, and is where
+    ``detector.token: answer_end`` reads H."""
+
+    text: str
+    answer_end: str | None = None
+
+
+# ``prompt.template`` names one of these, or is a format string itself (its answer ends with the eos).
+CHAT_TEMPLATES: dict[str, ChatTemplate] = {
+    "minigpt4": ChatTemplate(DEFAULT_TEMPLATE),
+    # LLaVA-1.5 (llava-1.5-7b-hf's prompt format): "USER: <image>\n{prompt} ASSISTANT:", the answer
+    # after a space (the Llama tokenizer's word prefix) and closed by </s>, as LLaVA-1.5 was tuned.
+    "llava15": ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>"),
+}
+
+
+def chat_template(template: str) -> ChatTemplate:
+    """``prompt.template``: a name of ``CHAT_TEMPLATES`` or a format string with {image} and {prompt}."""
+    if template in CHAT_TEMPLATES:
+        return CHAT_TEMPLATES[template]
+    if "{image}" not in template or "{prompt}" not in template:
+        raise ValueError(f"prompt.template must name a chat template ({' | '.join(CHAT_TEMPLATES)}) or contain "
+                         f"{{image}} and {{prompt}}: {template!r}")
+    return ChatTemplate(template)
+
 _NUM = r"[-+]?\d*\.?\d+(?:[eE][-+]?\d+)?"
 
 
@@ -131,12 +161,11 @@ class TextProcessor:
     ):
         if num_visual_tokens < 1:
             raise ValueError(f"num_visual_tokens must be >= 1, got {num_visual_tokens}")
-        if "{image}" not in template or "{prompt}" not in template:
-            raise ValueError(f"template must contain {{image}} and {{prompt}}: {template!r}")
+        chat = chat_template(template)
         self.tokenizer = tokenizer
         self.num_visual_tokens = num_visual_tokens
         self.prompt = prompt
-        self.template = template
+        self.template = chat.text
         self.box_text = box_text
         self.max_answer_tokens = max_answer_tokens
         extra = [IMAGE_TOKEN] + (box_text.extra_tokens() if box_text else [])
@@ -151,7 +180,14 @@ class TextProcessor:
         if tokenizer.eos_token_id is None:
             raise ValueError("the tokenizer has no eos token: generation could never stop")
         self.pad_token_id = tokenizer.pad_token_id
+        # the token that ends the answer under the chat template (appended in training, stops generation)
         self.eos_token_id = tokenizer.eos_token_id
+        if chat.answer_end is not None:
+            end = tokenizer.convert_tokens_to_ids(chat.answer_end)
+            if end is None or end == tokenizer.unk_token_id or chat.answer_end not in tokenizer.get_vocab():
+                raise ValueError(f"chat template {template!r}: its answer ends with {chat.answer_end!r}, which is no "
+                                 "token of this tokenizer")
+            self.eos_token_id = end
         self._prompt_cache: dict[str, list[int]] = {}
 
     # -- encoding ---------------------------------------------------------------------------

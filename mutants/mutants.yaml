@@ -201,3 +201,38 @@
   original: "    if threads != torch.get_num_threads():"
   replacement: "    if True:"
   tests: [tests/test_cli_logging.py]
+
+- id: llava-feature-layer-last
+  why: "LLaVA's visual tokens read from the last CLIP block (feature layer -1) instead of the release's vision_feature_layer (-2)"
+  file: hilmd/model/bases/llava.py
+  original: "h = out.hidden_states[self.feature_layer]"
+  replacement: "h = out.hidden_states[-1]"
+  tests: [tests/test_base_llava.py]
+
+- id: llava-cls-kept
+  why: "LLaVA's tower keeps CLS under vision_feature_select_strategy default: one image token more than the processor writes"
+  file: hilmd/model/bases/llava.py
+  original: 'self.keeps_cls = select_strategy == "full"'
+  replacement: 'self.keeps_cls = select_strategy != "full"'
+  tests: [tests/test_base_llava.py]
+
+- id: llava-final-norm-on-tokens
+  why: "alpha = 0 is not LLaVA's own forward: CLIP's post_layernorm applied to the selected tokens (LLaVA reads them before it)"
+  file: hilmd/model/bases/llava.py
+  original: "VisionTower(None, final_norm_on_tokens=False, from_release=_vision_from_release)"
+  replacement: "VisionTower(None, final_norm_on_tokens=True, from_release=_vision_from_release)"
+  tests: [tests/test_base_llava.py]
+
+- id: chat-template-answer-end-ignored
+  why: "the chat template's answer-end token is ignored (the tokenizer's eos closes the answer, and H is read there)"
+  file: hilmd/text.py
+  original: "            self.eos_token_id = end\n"
+  replacement: "            pass\n"
+  tests: [tests/test_base_llava.py]
+
+- id: llava15-template-answer-end-wrong
+  why: "the llava15 chat template names another token than </s> as the answer's end: H is read at the wrong token"
+  file: hilmd/text.py
+  original: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>")'
+  replacement: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="<pad>")'
+  tests: [tests/test_base_llava.py]

@@ -154,7 +154,9 @@ class HiLMD(L.LightningModule):
         # -- spatial perception stream: HRS encoder (BACKBONES[spatial.encoder]) + P-Adapters ---------
         self.spatial_encoder: HRSEncoder | None = None
         p_adapters: dict[int, PAdapter] = {}
-        vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained))
+        # a one-folder base (hilmd.model.bases: LLaVA) hands its tower and projector over from the LLM's load
+        release, self.llm.release = self.llm.release, None
+        vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained), release)
         if spatial.enabled:
             backbone = build_backbone(spatial.encoder, spatial.config, local_path(spatial.pretrained))
             self.spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
@@ -177,7 +179,8 @@ class HiLMD(L.LightningModule):
             pretrained=local_path(p.pretrained),
             video_pretrained=local_path(p.video_pretrained) if p.type == "video_qformer" else None,
             proj_pretrained=local_path(p.proj_pretrained),
-            instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None))
+            instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None,
+            release=release))
         self.num_visual_tokens = self.projection.num_tokens
 
         # -- text side: placeholders, answer mask, boxes as text ----------------------------------

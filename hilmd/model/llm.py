@@ -97,6 +97,9 @@ class LanguageModel(nn.Module):
         self._lora = dict(r=lora_r, alpha=lora_alpha, dropout=lora_dropout,
                           targets=list(lora_target_modules or ["q_proj", "v_proj"]))
         self._lora_applied = False
+        # a one-folder base (hilmd.model.bases): the release's other parts, for HiLMD to hand to the
+        # vision / projection factories (a plain attribute: its modules register where they are taken)
+        self.release = None
 
     @property
     def dim(self) -> int:

@@ -66,6 +66,7 @@ class ProjectionInputs:
     video_pretrained: str | None
     proj_pretrained: str | None = None
     instruct_pretrained: str | None = None
+    release: object | None = None   # a one-folder base's parts (hilmd.model.bases.Release): llava_mlp's projector
 
 
 PROJECTIONS: Registry[Callable[[ProjectionInputs], nn.Module]] = Registry("projection.type")

@@ -12,6 +12,7 @@ from typing import Literal
 
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
 
+from . import bases  # noqa: F401  (the one-folder bases register their parts: before the Literals below)
 from .detector import DETECTORS
 from .hrs_encoder import BACKBONES
 from .llm import LANGUAGE_MODELS
@@ -138,7 +139,7 @@ class GenerationSettings:
 @dataclass
 class PromptSettings:
     text: str = DEFAULT_PROMPT
-    template: str = DEFAULT_TEMPLATE
+    template: str = DEFAULT_TEMPLATE              # a chat template's name (hilmd.text.CHAT_TEMPLATES: minigpt4, llava15) or a format string
     max_answer_tokens: int | None = None
 
 

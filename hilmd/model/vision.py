@@ -43,10 +43,16 @@ VISION_TOWERS: Registry[VisionTower] = Registry("vision.kind")
 class VisionTower:
     """A ViT the temporal stream can carry: how to build it, and whether its ``last_hidden_state``
     still needs the tower's final LayerNorm (CLIP applies it to CLS only; BLIP-2's vision model
-    applies ``post_layernorm``, i.e. BLIP-2 / MiniGPT-4's ``ln_vision``, to every token)."""
+    applies ``post_layernorm``, i.e. BLIP-2 / MiniGPT-4's ``ln_vision``, to every token).
 
-    build: Callable[[dict | None, str | None], nn.Module]
+    ``from_release``: the tower is a part of a one-folder base (``hilmd.model.bases``) and is taken
+    from the release its LLM kind read (``build`` is then None). Such a tower may hand over its
+    tokens without CLS (attribute ``keeps_cls = False``) and list in ``encoder.layers`` only the
+    blocks that reach its features (LLaVA's feature layer -2)."""
+
+    build: Callable[[dict | None, str | None], nn.Module] | None
     final_norm_on_tokens: bool
+    from_release: Callable[[object], nn.Module] | None = None
 
 
 def _clip(config: dict | None, pretrained: str | None) -> nn.Module:
@@ -69,8 +75,15 @@ VISION_TOWERS.register("clip", VisionTower(_clip, final_norm_on_tokens=True))
 VISION_TOWERS.register("blip2", VisionTower(_blip2, final_norm_on_tokens=False))   # EVA-CLIP ViT-g/14
 
 
-def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
-    return VISION_TOWERS.get(kind).build(config, pretrained)
+def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None, release=None) -> nn.Module:
+    """The tower ``vision.kind`` names; ``release``: the one-folder base the LLM kind read (or None)."""
+    entry = VISION_TOWERS.get(kind)
+    if entry.from_release is not None:
+        if config or pretrained:
+            raise ValueError(f"vision.kind {kind}: the tower comes from the release folder the LLM kind reads "
+                             "(llm.pretrained); vision.pretrained and vision.config must be null")
+        return entry.from_release(release)
+    return entry.build(config, pretrained)
 
 
 def _checkpointed(forward):
@@ -102,6 +115,7 @@ class TemporalStream(nn.Module):
         self.vit = vit
         self.kind = kind
         self.final_norm = VISION_TOWERS.get(kind).final_norm_on_tokens
+        self.has_cls = getattr(vit, "keeps_cls", True)   # LLaVA's tower drops CLS itself
         cfg = vit.config
         self.dim = cfg.hidden_size
         # input_size: the frame size the ViT runs at; another size than the tower's own interpolates
@@ -138,7 +152,7 @@ class TemporalStream(nn.Module):
             if side * side != pool_tokens or side > self.grid:
                 raise ValueError(f"pool_tokens must be a square <= {self.grid ** 2}, got {pool_tokens}")
         self.pool_tokens = pool_tokens
-        self.tokens_per_frame = pool_tokens if pool_tokens is not None else self.grid**2 + 1
+        self.tokens_per_frame = pool_tokens if pool_tokens is not None else self.grid**2 + int(self.has_cls)
         self.num_tokens = self.num_frames * self.tokens_per_frame
         self.register_buffer("mean", torch.tensor(CLIP_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(CLIP_STD).view(1, 3, 1, 1), persistent=False)
@@ -203,7 +217,7 @@ class TemporalStream(nn.Module):
         if self.pool_tokens is not None:
             g = self.grid
             side = int(round(self.pool_tokens**0.5))
-            grid = out[:, 1:].transpose(1, 2).reshape(out.shape[0], self.dim, g, g)
+            grid = (out[:, 1:] if self.has_cls else out).transpose(1, 2).reshape(out.shape[0], self.dim, g, g)
             out = F.adaptive_avg_pool2d(grid, side).flatten(2).transpose(1, 2)
         assert out.shape[1] == self.tokens_per_frame, (out.shape, self.tokens_per_frame)
         return out.reshape(b, self.num_tokens, self.dim)
