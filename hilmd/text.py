@@ -48,6 +48,11 @@ CHAT_TEMPLATES: dict[str, ChatTemplate] = {
     # LLaVA-1.5 (llava-1.5-7b-hf's prompt format): "USER: <image>\n{prompt} ASSISTANT:", the answer
     # after a space (the Llama tokenizer's word prefix) and closed by </s>, as LLaVA-1.5 was tuned.
     "llava15": ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>"),
+    # Qwen2.5-VL-Instruct's chat format (its default system turn; the clip first in the user turn,
+    # between <|vision_start|> and <|vision_end|>); the answer is closed by <|im_end|>.
+    "qwen2_5_vl": ChatTemplate("<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n<|im_start|>user\n"
+                               "<|vision_start|>{image}<|vision_end|>{prompt}<|im_end|>\n<|im_start|>assistant\n",
+                               answer_end="<|im_end|>"),
 }
 
 

@@ -71,7 +71,7 @@ from .settings import (
     SpatialSettings,
     VisionSettings,
 )
-from .vision import TemporalStream, build_vit
+from .vision import VISION_TOWERS, TemporalStream, build_vit
 
 __all__ = ["HiLMD", "local_path"]
 
@@ -161,16 +161,19 @@ class HiLMD(L.LightningModule):
             backbone = build_backbone(spatial.encoder, spatial.config, local_path(spatial.pretrained))
             self.spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
             n_blocks = len(vit.encoder.layers)
+            # a tower may place num_p_adapters itself (Qwen2.5-VL: among its full-attention blocks)
+            place = getattr(vit, "place_p_adapters", None) or (lambda k: p_adapter_blocks(n_blocks, k))
             blocks = (list(spatial.p_adapter_blocks) if spatial.p_adapter_blocks is not None
-                      else p_adapter_blocks(n_blocks, spatial.num_p_adapters))
+                      else place(spatial.num_p_adapters))
             p_adapters = {b: PAdapter(vit.config.hidden_size, spatial.dim, spatial.num_heads, spatial.alpha_gate)
                           for b in blocks}
 
         # -- temporal reasoning stream: frozen ViT (VISION_TOWERS[vision.kind]) + ST- / P-Adapters ----
-        self.vision = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter,
-                                     vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
-                                     p_adapters, vision.pool_tokens, vision.input_size,
-                                     vision.gradient_checkpointing, vision.video)
+        stream = VISION_TOWERS.get(vision.kind).stream or TemporalStream   # Qwen2.5-VL brings its own
+        self.vision = stream(vit, vision.kind, vision.num_frames, vision.st_adapter,
+                             vision.st_adapter_blocks, vision.st_adapter_dim, vision.st_kernel_t,
+                             p_adapters, vision.pool_tokens, vision.input_size,
+                             vision.gradient_checkpointing, vision.video)
 
         # -- projection (PROJECTIONS[projection.type]) ----------------------------------------------
         p = projection   # the paths a type does not read are not resolved (an unset $VAR there is no error)

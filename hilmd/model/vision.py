@@ -53,6 +53,9 @@ class VisionTower:
     build: Callable[[dict | None, str | None], nn.Module] | None
     final_norm_on_tokens: bool
     from_release: Callable[[object], nn.Module] | None = None
+    # A tower that is no batch of frames through ``encoder.layers`` (Qwen2.5-VL's packed, windowed
+    # video tower) brings its own stream, built with TemporalStream's arguments (None: TemporalStream).
+    stream: Callable[..., nn.Module] | None = None
 
 
 def _clip(config: dict | None, pretrained: str | None) -> nn.Module:

@@ -19,7 +19,7 @@ each part is taken once (:meth:`Release.take`), so one release never feeds two m
 chat template is a named template of ``hilmd.text.CHAT_TEMPLATES`` (``prompt.template``), which also
 names the token that ends the answer (where ``detector.token: answer_end`` reads H).
 
-Bases: ``llava`` (``llava.py``).
+Bases: ``llava`` (``llava.py``), ``qwen2_5_vl`` (``qwen2_5_vl.py``: its own temporal stream, ``VisionTower.stream``).
 """
 
 from __future__ import annotations
@@ -55,4 +55,4 @@ def require_release(release: Release | None, base: str, setting: str) -> Release
     return release
 
 
-from . import llava  # noqa: E402,F401  (registers the base's parts)
+from . import llava, qwen2_5_vl  # noqa: E402,F401  (register the bases' parts)

@@ -39,13 +39,22 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from dataclasses import dataclass
+from types import SimpleNamespace
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..p_adapter import PAdapter
+from hilmd.text import IMAGE_TOKEN
+
+from ..llm import LANGUAGE_MODELS, LanguageModel, build_tokenizer
+from ..p_adapter import PAdapter, p_adapter_blocks
+from ..paths import local_path
+from ..projection import PROJECTIONS, ProjectionInputs
 from ..st_adapter import STAdapter
+from ..vision import VISION_TOWERS, VisionTower
+from . import Release, require_release
 
 # Qwen2-VL / Qwen2.5-VL image and video processors normalise with OpenAI CLIP's statistics.
 QWEN_MEAN = (0.48145466, 0.4578275, 0.40821073)
@@ -191,6 +200,11 @@ def token_places(grid_thw: torch.Tensor, vision_config) -> torch.Tensor:
 # =============================================================================================
 # adapters on the packed sequence
 # =============================================================================================
+def _on(index: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """An index tensor (built on the CPU from grid_thw) where the tokens are; meta tensors take CPU indices."""
+    return index if device.type == "meta" else index.to(device)
+
+
 class PackedPAdapter(nn.Module):
     """A P-Adapter (``p_adapter.PAdapter``, its parameters as they are) on a packed token sequence:
     token j attends to the spatial tokens of clip ``sample[j]`` only."""
@@ -200,15 +214,18 @@ class PackedPAdapter(nn.Module):
         self.adapter = adapter
 
     def forward(self, v: torch.Tensor, spatial: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
-        """v: (T, C) packed tokens; spatial: B x N_sp x D_s; sample: (T,) clip of each token -> (T, C)."""
+        """v: (T, C) packed tokens; spatial: B x N_sp x D_s; sample: (T,) CPU, clip of each token -> (T, C)."""
         b = spatial.shape[0]
-        order = torch.argsort(sample, stable=True)
-        s = sample[order]
+        sample = sample.cpu()
+        if len(sample) != v.shape[0]:
+            raise ValueError(f"P-Adapter: {len(sample)} token places for {v.shape[0]} packed tokens")
         counts = torch.bincount(sample, minlength=b)
         if counts.numel() != b:
             raise ValueError(f"P-Adapter: tokens name clip {int(sample.max())} but I holds {b} clips")
-        start = torch.cumsum(counts, 0) - counts
-        pos = torch.arange(len(order), device=v.device) - start[s]
+        order = torch.argsort(sample, stable=True)
+        s = sample[order]
+        pos = torch.arange(len(order)) - (torch.cumsum(counts, 0) - counts)[s]
+        order, s, pos = (_on(t, v.device) for t in (order, s, pos))
         dtype = self.adapter.norm_v.weight.dtype
         padded = v.new_zeros(b, int(counts.max()), v.shape[-1], dtype=dtype)
         padded[s, pos] = v[order].to(dtype)
@@ -227,13 +244,16 @@ class PackedSTAdapter(nn.Module):
         self.adapter = adapter
 
     def forward(self, x: torch.Tensor, places: torch.Tensor, grid_thw: torch.Tensor) -> torch.Tensor:
+        """x: (T, C) packed tokens; places: (T, 4) CPU (clip entry, t, h, w); grid_thw: E x 3."""
         a = self.adapter
         dtype = a.down.weight.dtype
+        places = places.cpu()
         h = a.down(x.to(dtype))                                              # T x r
         out = torch.empty_like(h)
         for e, (t, gh, gw) in enumerate(grid_thw.tolist()):
             idx = torch.nonzero(places[:, 0] == e).squeeze(1)
-            tt, hh, ww = places[idx, 1], places[idx, 2], places[idx, 3]
+            tt, hh, ww = (_on(places[idx, k], x.device) for k in (1, 2, 3))
+            idx = _on(idx, x.device)
             dense = h.new_zeros(t, gh, gw, h.shape[-1])
             dense[tt, hh, ww] = h[idx]
             y = a.conv(dense.permute(3, 0, 1, 2)[None])[0].permute(1, 2, 3, 0)   # t x gh x gw x r
@@ -292,15 +312,16 @@ class QwenVisionAdapters(nn.Module):
         grid = kwargs.get("grid_thw", args[1] if len(args) > 1 else None)
         if grid is None:
             raise RuntimeError("Qwen's vision tower was called without grid_thw")
-        self._grid = grid
-        self._places = token_places(grid, self.vision_config) if (self.p_adapters or self.st_adapters) else None
+        self._grid = grid.cpu()
+        if self.p_adapters or self.st_adapters:
+            self._places = token_places(self._grid, self.vision_config)
         return None
 
     def _sample_of_tokens(self) -> torch.Tensor:
         entry = self._places[:, 0]
         if self._entry_sample is None:
             return entry
-        return self._entry_sample.to(entry.device)[entry]
+        return self._entry_sample.cpu()[entry]
 
     def _p_hook(self, key: str):
         def hook(module, args, output):
@@ -386,3 +407,320 @@ def position_ids(model: nn.Module, input_ids: torch.Tensor, attention_mask: torc
     return qwen.get_rope_index(input_ids, mm_token_type_ids=mm_token_types(input_ids, placeholder_id),
                                video_grid_thw=video_grid_thw, second_per_grid_ts=second_per_grid_ts,
                                attention_mask=attention_mask)
+
+
+# =============================================================================================
+# HiLM-D's parts: vision.kind / projection.type / llm.kind qwen2_5_vl (one release folder)
+# =============================================================================================
+BASE = "qwen2_5_vl"
+# Qwen's chat-format tokens a random (smoke) model's built-in tokenizer is given, as the release has them.
+SPECIAL_TOKENS = ("<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>",
+                  "<|video_pad|>")
+CLIP_SECONDS = 2.0   # a DRAMA clip: 2 s, its L frames uniform over it, the last included
+
+
+@dataclass
+class VideoLayout:
+    """What the LLM's mRoPE needs of the clip, written by the vision part: every clip's grid (t, h, w
+    in patches) and seconds per temporal patch (``second_per_grid_ts``)."""
+
+    grid: tuple[int, int, int] | None = None
+    second_per_grid: float = 1.0
+
+    def grid_thw(self, b: int) -> torch.Tensor:
+        if self.grid is None:
+            raise RuntimeError("qwen2_5_vl: the LLM reads visual tokens but vision.kind qwen2_5_vl was never built")
+        return torch.tensor([self.grid] * b, dtype=torch.long)
+
+
+class GroupTokens(nn.Module):
+    """Stands in the tower for its patch merger (which moves to ``projection.type: qwen2_5_vl_merger``):
+    each 2x2 merge group's tokens side by side, so the tower hands over (groups, m^2 * C) in the
+    order the merger's output has (its ``argsort(window_index)`` is applied to the groups)."""
+
+    def __init__(self, unit: int):
+        super().__init__()
+        self.unit = unit
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.reshape(-1, self.unit * x.shape[-1])
+
+
+class QwenTower(nn.Module):
+    """The release's vision transformer as ``vision.kind: qwen2_5_vl`` takes it (merger replaced)."""
+
+    def __init__(self, visual: nn.Module, layout: VideoLayout):
+        super().__init__()
+        self.visual = visual
+        self.layout = layout
+
+    @property
+    def config(self):
+        return self.visual.config
+
+    @property
+    def encoder(self):
+        """Its blocks (the adapters' places)."""
+        return SimpleNamespace(layers=self.visual.blocks)
+
+    def place_p_adapters(self, k: int) -> list[int]:
+        """``spatial.num_p_adapters`` -> blocks: k of the full-attention blocks (7, 15, 23, 31 in the 7B),
+        spread the way ``p_adapter_blocks`` spreads them over a ViT (the last always among them); more
+        adapters than full-attention blocks: spread over every block."""
+        full = default_p_adapter_blocks(self.config)
+        if k <= len(full):
+            return [full[i] for i in p_adapter_blocks(len(full), k)]
+        return p_adapter_blocks(len(self.visual.blocks), k)
+
+
+class QwenVisionStream(QwenVisionAdapters):
+    """The temporal stream on Qwen2.5-VL's own tower (``VisionTower.stream``; TemporalStream's arguments).
+
+    video B x L x 3 x S x S in [0, 1] -> Qwen's video input (the odd frame: the last repeated; frames
+    resized to ``vision.input_size``, a multiple of 28) -> the tower with the adapters -> B x N_v x
+    (m^2 C): each merge group's tokens in the merger's output order, for the merger (the projection).
+    ``video: false`` reads the last frame alone (an image: the frame twice in its temporal patch)."""
+
+    def __init__(self, vit: QwenTower, kind: str, num_frames: int, st_adapter: bool = False,
+                 st_adapter_blocks: list[int] | None = None, st_adapter_dim: int = 384, st_kernel_t: int = 3,
+                 p_adapters: dict[int, PAdapter] | None = None, pool_tokens: int | None = None,
+                 input_size: int | None = None, gradient_checkpointing: bool = False, video: bool | None = None):
+        if not isinstance(vit, QwenTower):
+            raise TypeError(f"vision.kind {kind}: the tower must come from llm.kind {BASE}'s release")
+        cfg = vit.config
+        n_blocks = len(vit.visual.blocks)
+        st = None
+        if st_adapter:
+            blocks = list(range(n_blocks)) if st_adapter_blocks is None else list(st_adapter_blocks)
+            st = {b: STAdapter(cfg.hidden_size, st_adapter_dim, st_kernel_t) for b in sorted(set(blocks))}
+        super().__init__(vit.visual, p_adapters, st)
+        self.vit = vit
+        self.kind = kind
+        if pool_tokens is not None:
+            raise ValueError(f"vision.pool_tokens: Qwen2.5-VL's own 2x2 merger sets its tokens; must be null, "
+                             f"got {pool_tokens}")
+        factor = cfg.patch_size * cfg.spatial_merge_size
+        if input_size is None or input_size % factor:
+            raise ValueError(f"vision.input_size: Qwen2.5-VL needs the frame side it reads, a multiple of "
+                             f"patch x merge = {factor} (e.g. 448, or 1008 for a 1000^2 frame: frame_side), "
+                             f"got {input_size}")
+        self.video = True if video is None else bool(video)
+        if st_adapter and not self.video:
+            raise ValueError("vision.video: false (the last frame only) leaves ST-Adapters nothing to mix over time")
+        self.input_frames = num_frames
+        frames = num_frames if self.video else 1
+        self.image_size = int(input_size)
+        g = self.image_size // cfg.patch_size
+        t = pad_frames(frames, cfg.temporal_patch_size) // cfg.temporal_patch_size
+        self.grid = (t, g, g)
+        self.unit = cfg.spatial_merge_size ** 2
+        self.dim = cfg.hidden_size * self.unit
+        self.num_frames = t                                   # temporal patches
+        self.tokens_per_frame = g * g // self.unit
+        self.num_tokens = t * self.tokens_per_frame
+        self.second_per_grid = cfg.temporal_patch_size * CLIP_SECONDS / max(frames - 1, 1)
+        vit.layout.grid, vit.layout.second_per_grid = self.grid, self.second_per_grid
+        self._precomputed: dict[int, dict] = {}
+        if gradient_checkpointing:
+            from ..vision import _checkpointed
+
+            for blk in vit.visual.blocks:
+                blk.forward = _checkpointed(blk.forward)
+
+    def _tower_kwargs(self, b: int, device: torch.device) -> dict:
+        """grid_thw and what the tower derives from it, computed once per batch size on the CPU and
+        handed to it precomputed (transformers' vision_utils accept them): its own helpers run
+        ``.tolist()`` on the grid, which a meta batch (``hilmd.profiling``) cannot."""
+        if b not in self._precomputed:
+            from transformers.vision_utils import (
+                get_vision_attention_seqlens,
+                get_vision_position_ids,
+                get_vision_window_index,
+            )
+
+            cfg = self.vision_config
+            grid = torch.tensor([self.grid] * b, dtype=torch.long)
+            window_index, cu_window = get_vision_window_index(grid, cfg.spatial_merge_size, cfg.window_size,
+                                                              cfg.patch_size)
+            cu, _ = get_vision_attention_seqlens(grid, cfg)
+            self._precomputed[b] = dict(grid_thw=grid, window_index=window_index, cu_window_seqlens=cu_window,
+                                        cu_seqlens=cu, position_ids=get_vision_position_ids(grid, cfg.spatial_merge_size))
+        pre = self._precomputed[b]
+        return {k: (v if k == "grid_thw" else _on(v, device)) for k, v in pre.items()}
+
+    def forward(self, video: torch.Tensor, spatial: torch.Tensor | None = None) -> torch.Tensor:
+        if video.ndim != 5 or video.shape[2] != 3:
+            raise ValueError(f"video must be B x L x 3 x S x S, got {tuple(video.shape)}")
+        b, n = video.shape[:2]
+        if n != self.input_frames:
+            raise ValueError(f"the model is built for {self.input_frames} frames, the batch has {n}")
+        frames = video if self.video else video[:, -1:]
+        inputs = video_inputs(frames, self.vision_config, CLIP_SECONDS, side=self.image_size)
+        kwargs = self._tower_kwargs(b, video.device)
+        with self.bind(spatial):
+            out = self.vit.visual(inputs["pixel_values_videos"].to(self.vit.visual.dtype), **kwargs).pooler_output
+        return out.reshape(b, self.num_tokens, self.dim)
+
+
+def _vision_from_release(release) -> nn.Module:
+    return require_release(release, BASE, "vision.kind").take("vision", BASE, f"vision.kind {BASE}")
+
+
+VISION_TOWERS.register(BASE, VisionTower(None, final_norm_on_tokens=False, from_release=_vision_from_release,
+                                         stream=QwenVisionStream))
+
+
+class QwenMerger(nn.Module):
+    """``projection.type: qwen2_5_vl_merger``: the release's patch merger (RMSNorm per token, then an MLP
+    over each 2x2 group) on the groups the tower hands over -> B x N_v x D_llm."""
+
+    instruction_aware = False
+
+    def __init__(self, merger: nn.Module, num_tokens: int, frozen: bool):
+        super().__init__()
+        self.merger = merger
+        self.num_tokens = num_tokens
+        self.frozen = frozen
+
+    def trainable(self, name: str) -> bool:
+        return not self.frozen
+
+    def frozen_modules(self) -> list[nn.Module]:
+        return [self.merger] if self.frozen else []
+
+    def forward(self, v: torch.Tensor, prompts=None) -> torch.Tensor:
+        b, n, d = v.shape
+        width = self.merger.ln_q.weight.shape[0]
+        return self.merger(v.reshape(b * n * d // width, width)).reshape(b, n, -1)
+
+
+@PROJECTIONS.register("qwen2_5_vl_merger")
+def _qwen_merger(x: ProjectionInputs) -> nn.Module:
+    s = x.settings
+    for key in ("pretrained", "proj_pretrained"):
+        if getattr(x, key):
+            raise ValueError(f"projection.type qwen2_5_vl_merger takes the release's patch merger: "
+                             f"projection.{key} must be null, got {getattr(x, key)!r}")
+    if s.instruction_aware:
+        raise ValueError("projection.type qwen2_5_vl_merger does not read the prompt: instruction_aware must be false")
+    merger = require_release(x.release, BASE, "projection.type").take("projection", BASE,
+                                                                      "projection.type qwen2_5_vl_merger")
+    if merger.hidden_size != x.vision_dim or merger.mlp[-1].out_features != x.llm_dim:
+        raise ValueError(f"qwen2_5_vl_merger: the merger maps {merger.hidden_size} -> {merger.mlp[-1].out_features}, "
+                         f"the tower gives {x.vision_dim} and the LLM takes {x.llm_dim}")
+    return QwenMerger(merger, x.num_frames * x.tokens_per_frame, bool(s.frozen))
+
+
+class QwenLanguageModel(LanguageModel):
+    """``llm.kind: qwen2_5_vl``: the release minus its vision transformer, reading mRoPE positions.
+
+    The positions of a prompt come from the model's own ``get_rope_index`` on the prompt's token ids
+    (recorded by :meth:`embed`, which HiLMD calls on every prompt before the LLM reads it) with the
+    clip's grid; tokens after the recorded ids (a generated answer read again) and decoding steps
+    continue as text at index + the rope delta, as transformers' own decoding does."""
+
+    def __init__(self, model: nn.Module, tokenizer, layout: VideoLayout, s):
+        super().__init__(model, tokenizer, s.training, s.lora_r, s.lora_alpha, s.lora_dropout, s.lora_target_modules)
+        self.layout = layout
+        self._qwen = (model.model,)       # a tuple: not registered a second time
+        self._prompt_ids: torch.Tensor | None = None
+        model.model.register_forward_pre_hook(self._step_positions, with_kwargs=True)
+
+    @property
+    def placeholder_id(self) -> int:
+        return self.tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
+
+    def embed(self, ids: torch.Tensor) -> torch.Tensor:
+        if not ids.is_meta and bool((ids == self.placeholder_id).any()):
+            self._prompt_ids = ids
+        return super().embed(ids)
+
+    def mrope_positions(self, attention_mask: torch.Tensor) -> torch.Tensor:
+        """3 x B x T positions for a sequence whose first columns are the last prompt :meth:`embed` saw."""
+        b, t = attention_mask.shape
+        index = (attention_mask.long().cumsum(-1) - 1).clamp(min=0)
+        qwen = self._qwen[0]
+        ids = self._prompt_ids
+        if attention_mask.is_meta or ids is None:       # text only (or shapes only: hilmd.profiling)
+            qwen.rope_deltas = torch.zeros(b, 1, dtype=torch.long, device=index.device)
+            return index[None].expand(3, -1, -1)
+        k = ids.shape[1]
+        if ids.shape[0] != b or k > t:
+            raise RuntimeError(f"qwen2_5_vl: the LLM reads {b} x {t} tokens but the last prompt embedded was "
+                               f"{tuple(ids.shape)}")
+        pos, deltas = qwen.get_rope_index(ids, mm_token_type_ids=mm_token_types(ids, self.placeholder_id),
+                                          video_grid_thw=self.layout.grid_thw(b).to(ids.device),
+                                          second_per_grid_ts=torch.full((b,), self.layout.second_per_grid),
+                                          attention_mask=attention_mask[:, :k])
+        qwen.rope_deltas = deltas
+        if k < t:
+            rest = (index[:, k:] + deltas.to(index.device)).masked_fill(attention_mask[:, k:] == 0, 0)
+            pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
+        return pos
+
+    def _step_positions(self, module, args, kwargs):
+        """A decoding step HiLMD runs itself (1-D position of one new token): index + the rope delta."""
+        pos = kwargs.get("position_ids")
+        if pos is None or pos.ndim != 2:
+            return None
+        if pos.shape[1] != 1 or module.rope_deltas is None:
+            raise RuntimeError(f"qwen2_5_vl: 1-D positions for {pos.shape[1]} tokens reached the LLM; its mRoPE "
+                               "needs the 3-D positions of QwenLanguageModel.mrope_positions")
+        kwargs = dict(kwargs)
+        kwargs["position_ids"] = (pos + module.rope_deltas.to(pos.device))[None].expand(3, -1, -1)
+        return args, kwargs
+
+    def forward(self, inputs_embeds, attention_mask, position_ids=None):
+        if position_ids is None:
+            position_ids = self.mrope_positions(attention_mask)
+        return super().forward(inputs_embeds, attention_mask, position_ids)
+
+    def generate(self, inputs_embeds, attention_mask, **kwargs) -> torch.Tensor:
+        positions = self.mrope_positions(attention_mask)
+        return self.model.generate(inputs_embeds=inputs_embeds, attention_mask=attention_mask,
+                                   position_ids=positions, **kwargs)
+
+
+def load_release(s) -> tuple[nn.Module, object, str]:
+    """-> (Qwen2_5_VLForConditionalGeneration, tokenizer, source) from ``llm.pretrained`` or ``llm.config``
+    (the release's config as a dict with ``text_config`` and ``vision_config``; random weights)."""
+    folder = local_path(s.pretrained)
+    if folder:
+        tokenizer = build_tokenizer(local_path(s.tokenizer) or folder)
+        model = build(pretrained=folder, dtype=s.dtype)
+        source = folder
+    elif s.config:
+        tokenizer = build_tokenizer(local_path(s.tokenizer))
+        missing = [t for t in SPECIAL_TOKENS if t not in tokenizer.get_vocab()]
+        if missing:
+            tokenizer.add_special_tokens({"additional_special_tokens": missing}, replace_extra_special_tokens=False)
+        cfg = dict(s.config)
+        if "text_config" not in cfg or "vision_config" not in cfg:
+            raise ValueError(f"llm.kind {BASE}: llm.config is the release's config as a dict, with text_config and "
+                             f"vision_config (got keys {sorted(cfg)})")
+        text = dict(cfg["text_config"])
+        text["vocab_size"] = max(int(text.get("vocab_size", 0)), len(tokenizer))
+        ids = tokenizer.convert_tokens_to_ids
+        cfg.update(text_config=text, image_token_id=ids("<|image_pad|>"), video_token_id=ids("<|video_pad|>"),
+                   vision_start_token_id=ids("<|vision_start|>"), vision_end_token_id=ids("<|vision_end|>"))
+        model = build(cfg, dtype=s.dtype)
+        source = "random config"
+    else:
+        raise ValueError(f"llm.kind {BASE}: neither llm.pretrained (the release folder, e.g. Qwen2.5-VL-7B-Instruct) "
+                         "nor llm.config (the release's config as a dict) is set")
+    if type(model).__name__ != "Qwen2_5_VLForConditionalGeneration":
+        raise ValueError(f"{source}: {BASE} expects a Qwen2_5_VLForConditionalGeneration, got {type(model).__name__}")
+    return model, tokenizer, source
+
+
+@LANGUAGE_MODELS.register(BASE)
+def _qwen_lm(s) -> LanguageModel:
+    model, tokenizer, source = load_release(s)
+    visual = model.model.visual
+    merger = visual.merger
+    visual.merger = GroupTokens(visual.spatial_merge_unit)
+    model.model.visual = None                  # the tower is the vision part's now
+    layout = VideoLayout()
+    lm = QwenLanguageModel(model, tokenizer, layout, s)
+    lm.release = Release(BASE, source, model.config, {"vision": QwenTower(visual, layout), "projection": merger})
+    return lm
