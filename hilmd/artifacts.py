@@ -18,6 +18,9 @@ driving world (never on the benchmark's own clips: stage 0 renders its own, from
   keyframe, instead of the scene's text, in the image slot. Without it the fine-tuning has to learn
   the visual grounding from nothing within its few hundred steps, and does not (tiny-v2: the
   captions named the risk object right for 12 % of the test clips, barely above the priors);
+* ``llava15/`` -- the three above assembled into LLaVA-1.5's own Hugging Face format
+  (``LlavaForConditionalGeneration``, tokenizer with ``<image>``, ``LlavaProcessor``), its 2-layer
+  projector set to compute the aligned linear map exactly (``llava_projector``); derived, not trained;
 * ``resnet50/``, ``vit_b/`` -- tiny ResNet-50-shaped and ViT-B-shaped backbones pretrained to
   classify object crops (the stand-in for ImageNet pretraining in Table HRES's "Pretrain" rows).
 
@@ -371,6 +374,84 @@ def save_linear_projection(proj, out: Path) -> None:
         {"type": "linear", "in_features": proj.in_features, "out_features": proj.out_features}, indent=2) + "\n")
 
 
+def llava_projector(weight, bias, projector) -> None:
+    """Set LLaVA's ``multi_modal_projector`` (Linear C -> D, GELU, Linear D -> D) to compute the aligned
+    linear map ``y = W x + b`` (``weight`` D x C) exactly, up to float round-off: GELU(z) - GELU(-z) = z,
+    so linear_1 = [I; -I; 0] (zero bias) and linear_2 = [W, -W, 0] with bias b. Needs 2 C <= D."""
+    import torch
+
+    d, c = weight.shape
+    l1, l2 = projector.linear_1, projector.linear_2
+    if (l1.in_features, l1.out_features, l2.out_features) != (c, d, d) or 2 * c > d:
+        raise ValueError(f"llava_projector: a {c} -> {d} map needs a {c} -> {d} -> {d} projector with 2 x {c} <= {d}, "
+                         f"got {l1.in_features} -> {l1.out_features} -> {l2.out_features}")
+    eye = torch.eye(c)
+    with torch.no_grad():
+        l1.weight.zero_()
+        l1.weight[:c] = eye
+        l1.weight[c:2 * c] = -eye
+        l1.bias.zero_()
+        l2.weight.zero_()
+        l2.weight[:, :c] = weight
+        l2.weight[:, c:2 * c] = -weight
+        l2.bias.copy_(bias)
+
+
+def build_llava15(root: Path) -> Path:
+    """``<root>/llava15``: stage 0's CLIP tower, Llama (+ tokenizer) and aligned linear map assembled into
+    a LLaVA-1.5-shaped release in its own Hugging Face format (``LlavaForConditionalGeneration``,
+    ``save_pretrained``; the model loads it with ``from_pretrained`` as at the paper scale). No training:
+    a derived part, built from the others (deterministic). The release's recipe: the tower read at
+    block -2 without CLS (stage 0 aligned its map on the last block's normalised, pooled tokens, so the
+    map is a head start, not an alignment of these features); ``<image>`` added as the last row of
+    the Llama's vocabulary (mean-initialised, never read: visual tokens replace it)."""
+    import torch
+    from safetensors.torch import load_file
+    from transformers import (
+        AutoTokenizer,
+        CLIPImageProcessor,
+        CLIPVisionModel,
+        LlamaForCausalLM,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+    )
+
+    from hilmd.model.vision import CLIP_MEAN, CLIP_STD
+
+    out = root / "llava15"
+    tower = CLIPVisionModel.from_pretrained(root / "clip_vision")
+    llama = LlamaForCausalLM.from_pretrained(root / "llm")
+    tokenizer = AutoTokenizer.from_pretrained(root / "llm")
+    if "<image>" not in tokenizer.get_vocab():
+        tokenizer.add_special_tokens({"additional_special_tokens": ["<image>"]}, replace_extra_special_tokens=False)
+    image_id = tokenizer.convert_tokens_to_ids("<image>")
+    if llama.get_input_embeddings().num_embeddings <= image_id:
+        llama.resize_token_embeddings(image_id + 1)
+    proj = load_file(str(root / "projection" / "model.safetensors"))
+    vcfg = tower.config.to_dict()
+    cfg = LlavaConfig(text_config=llama.config.to_dict(), vision_config=vcfg, image_token_index=image_id,
+                      vision_feature_layer=-2, vision_feature_select_strategy="default", projector_hidden_act="gelu",
+                      tie_word_embeddings=bool(llama.config.tie_word_embeddings))
+    torch.manual_seed(0)
+    model = LlavaForConditionalGeneration(cfg)
+    model.model.vision_tower.load_state_dict(tower.state_dict())
+    model.model.language_model.load_state_dict(llama.model.state_dict())
+    model.lm_head.load_state_dict(llama.lm_head.state_dict())
+    llava_projector(proj["weight"], proj["bias"], model.model.multi_modal_projector)
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    model.save_pretrained(tmp)
+    size = int(vcfg["image_size"])
+    images = CLIPImageProcessor(size={"shortest_edge": size}, crop_size={"height": size, "width": size},
+                                image_mean=list(CLIP_MEAN), image_std=list(CLIP_STD))
+    LlavaProcessor(image_processor=images, tokenizer=tokenizer, patch_size=int(vcfg["patch_size"]),
+                   vision_feature_select_strategy="default", num_additional_image_tokens=1).save_pretrained(tmp)
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)
+    return out
+
+
 def train_clip(world: dict, tokenizer, recipe: Stage0Recipe, out: Path, log) -> dict:
     import torch
     import torch.nn.functional as F
@@ -514,6 +595,7 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
         log(f"stage 0: {name}")
         record["results"][name] = fn(tmp / name)
         record["times_s"][name] = time.perf_counter() - t
+    build_llava15(tmp)   # derived from the parts above (no training)
     record["times_s"]["total"] = time.perf_counter() - t0
     from hilmd.runinfo import run_info
 
@@ -532,6 +614,8 @@ def ensure_artifacts(scale: str = "tiny", root: str | os.PathLike | None = None,
     out = artifacts_dir(root)
     if force or not (out / "stage0.json").is_file():
         build(out)
+    elif not (out / "llava15" / "config.json").is_file():   # a folder built before the LLaVA part existed
+        build_llava15(out)
     return out
 
 

@@ -45,7 +45,7 @@ def release(tmp_path_factory):
 def llava_model(folder: str, num_frames: int = 3, st_adapter: bool = False, p_blocks=(0, 2), **over) -> HiLMD:
     torch.manual_seed(0)
     s = tiny_settings(
-        vision={"kind": "llava", "pretrained": None, "config": None, "pool_tokens": None, "st_adapter": st_adapter,
+        vision={"kind": "llava", "pretrained": None, "pool_tokens": None, "st_adapter": st_adapter,
                 "num_frames": num_frames},
         spatial={"p_adapter_blocks": list(p_blocks)}, projection={"type": "llava_mlp"},
         llm={"kind": "llava", "pretrained": folder, "config": None}, prompt={"template": "llava15"}, **over)
@@ -177,10 +177,10 @@ def test_answer_end_is_the_template_s_not_the_tokenizer_eos(release, tmp_path):
 
 def test_parts_come_from_one_release(release):
     with pytest.raises(ValueError, match="llm.kind is not llava"):
-        HiLMD(**tiny_settings(vision={"kind": "llava", "pretrained": None, "config": None},
+        HiLMD(**tiny_settings(vision={"kind": "llava", "pretrained": None},
                               projection={"type": "linear"}))
-    with pytest.raises(ValueError, match="vision.pretrained and vision.config must be null"):
-        HiLMD(**tiny_settings(vision={"kind": "llava"}, projection={"type": "llava_mlp"},
+    with pytest.raises(ValueError, match="vision.pretrained must be null"):
+        HiLMD(**tiny_settings(vision={"kind": "llava", "pretrained": release}, projection={"type": "llava_mlp"},
                               llm={"kind": "llava", "pretrained": release, "config": None}))
 
 
@@ -189,7 +189,7 @@ def test_random_release_from_config_dicts_trains_a_step():
     from model_helpers import perturb_zero_init
 
     torch.manual_seed(0)
-    s = tiny_settings(vision={"kind": "llava", "pretrained": None, "config": None, "pool_tokens": 4},
+    s = tiny_settings(vision={"kind": "llava", "pretrained": None, "pool_tokens": 4},
                       projection={"type": "llava_mlp"}, prompt={"template": "llava15"},
                       llm={"kind": "llava", "config": {"text_config": TEXT, "vision_config": VISION},
                            "training": "lora"})
@@ -203,3 +203,37 @@ def test_random_release_from_config_dicts_trains_a_step():
     assert not any(n.startswith("vision.vit.") for n, _ in named)
     missing = [n for n, p in named if p.grad is None or not p.grad.any()]
     assert not missing, missing
+
+
+def test_stage0_llava_is_stage0_s_parts_in_llava_format(tmp_path):
+    """hilmd.artifacts.build_llava15 on stage-0-shaped folders: the tower is the CLIP tower, the text
+    path is the Llama (logits on its vocabulary equal), and the 2-layer projector computes the aligned
+    linear map; the folder loads through llm.kind llava (from_pretrained) as at the paper scale."""
+    from transformers import CLIPVisionConfig, CLIPVisionModel, LlamaConfig, LlamaForCausalLM
+
+    from hilmd.artifacts import build_llava15, save_linear_projection
+
+    torch.manual_seed(0)
+    tok = builtin_tokenizer()
+    llama = LlamaForCausalLM(LlamaConfig(**{k: v for k, v in TEXT.items() if k != "model_type"}, vocab_size=len(tok),
+                                         tie_word_embeddings=True)).eval()
+    llama.save_pretrained(tmp_path / "llm")
+    tok.save_pretrained(tmp_path / "llm")
+    vision = {k: v for k, v in VISION.items() if k != "model_type"} | {"hidden_size": 16, "num_attention_heads": 2}
+    tower = CLIPVisionModel(CLIPVisionConfig(**vision)).eval()
+    tower.save_pretrained(tmp_path / "clip_vision")
+    linear = torch.nn.Linear(16, TEXT["hidden_size"])
+    save_linear_projection(linear, tmp_path / "projection")
+    folder = build_llava15(tmp_path)
+
+    model = llava_model(str(folder), p_blocks=())
+    x = torch.randn(2, 5, 16)
+    with torch.no_grad():
+        assert torch.allclose(model.projection(x), linear(x), atol=1e-5)
+        ids = torch.tensor([tok("the ego car may turn left.")["input_ids"]])
+        got = model.llm(model.llm.embed(ids), torch.ones_like(ids)).logits
+        want = llama(input_ids=ids).logits
+    assert got.shape[-1] == len(tok) + 1                       # + <image>
+    assert torch.equal(got[..., : len(tok)], want)
+    state = model.vision.vit.tower.state_dict()
+    assert all(torch.equal(v, state[k]) for k, v in tower.state_dict().items())

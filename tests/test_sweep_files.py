@@ -222,8 +222,15 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
     md = (tmp_path / "table.md").read_text()
     csv_text = (tmp_path / "table.csv").read_text()
     assert (tmp_path / "table.png").stat().st_size > 1000
+    paper_column = sweep.paper.get("paper_column", True)   # false: not a table of the paper (modern-bases)
     for c in sweep.columns:
-        assert f"{c.get('header', c['key'])} paper" in md and f"{c['key']}_paper" in csv_text.splitlines()[0]
+        header = c.get("header", c["key"])
+        if paper_column:
+            assert f"{header} paper" in md and f"{c['key']}_paper" in csv_text.splitlines()[0]
+        else:
+            assert f"{header} paper" not in md and f" {header} |" in md.splitlines()[8 if table.get("caption") else 6]
+    if not paper_column:
+        assert "no paper column" in md and "Ordering of the rows" not in md
     lines = {
         row["label"]: next(ln for ln in md.splitlines() if ln.startswith("| ") and f" {row['label']} |" in ln)
         for row in table["rows"]

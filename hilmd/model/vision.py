@@ -79,9 +79,9 @@ def build_vit(kind: str, config: dict | None = None, pretrained: str | None = No
     """The tower ``vision.kind`` names; ``release``: the one-folder base the LLM kind read (or None)."""
     entry = VISION_TOWERS.get(kind)
     if entry.from_release is not None:
-        if config or pretrained:
+        if pretrained:   # (vision.config is not read: a scale overlay's tower size does not apply)
             raise ValueError(f"vision.kind {kind}: the tower comes from the release folder the LLM kind reads "
-                             "(llm.pretrained); vision.pretrained and vision.config must be null")
+                             f"(llm.pretrained); vision.pretrained must be null, got {pretrained!r}")
         return entry.from_release(release)
     return entry.build(config, pretrained)
 

@@ -87,6 +87,23 @@ OPT_1_3B = dict(
     word_embed_proj_dim=2048,
     do_layer_norm_before=True,
 )
+# LLaVA-1.5-7B (llava-1.5-7b-hf's config.json): CLIP ViT-L/14 at 336² read at block -2 without CLS,
+# the 2-layer GELU projector, Vicuna-1.5-7B (Llama-2-7B shapes, 4096 positions, vocabulary padded to
+# 32064; the tokenizer's 32000 tokens + <image> 32000 + <pad> 32001).
+LLAVA15_7B = dict(
+    model_type="llava",
+    image_token_index=32000,
+    projector_hidden_act="gelu",
+    vision_feature_layer=-2,
+    vision_feature_select_strategy="default",
+    tie_word_embeddings=False,
+    text_config=dict(model_type="llama", hidden_size=4096, intermediate_size=11008, num_hidden_layers=32,
+                     num_attention_heads=32, num_key_value_heads=32, max_position_embeddings=4096,
+                     rms_norm_eps=1e-5, vocab_size=32064, pad_token_id=32001),
+    vision_config=dict(model_type="clip_vision_model", hidden_size=1024, intermediate_size=4096,
+                       num_hidden_layers=24, num_attention_heads=16, image_size=336, patch_size=14,
+                       projection_dim=768),
+)
 # The HRS backbones of Table HRES, as ``hilmd.model.hrs_encoder.build_backbone`` builds them.
 RESNET = dict(embedding_size=64, hidden_sizes=[256, 512, 1024, 2048], layer_type="bottleneck")
 RESNET50 = RESNET | {"depths": [3, 4, 6, 3]}
@@ -132,6 +149,9 @@ ARCHITECTURES: dict[str, Architecture] = {
     ),
     "HILMD_LLM_PATH": Architecture("Vicuna-7B", "llm", VICUNA_7B, vocab=32000),
     "HILMD_OPT_PATH": Architecture("OPT-1.3B", "llm", OPT_1_3B, vocab=50265),
+    # a one-folder base: the whole release under llm (vision / projection take their parts from it);
+    # the stand-in tokenizer's 32000 tokens get <image> at 32000, the config's image_token_index
+    "HILMD_LLAVA15_PATH": Architecture("LLaVA-1.5-7B", "llm", LLAVA15_7B, vocab=32000),
     "HILMD_RESNET50_PATH": Architecture("ResNet-50", "spatial", RESNET50, encoder="resnet50"),
     "HILMD_RESNET101_PATH": Architecture("ResNet-101", "spatial", RESNET101, encoder="resnet101"),
     "HILMD_VIT_B_PATH": Architecture("ViT-B/16", "spatial", VIT_B, encoder="vit_b"),
@@ -186,13 +206,22 @@ def _stage0_architecture(path: str, group: str, field_name: str) -> Architecture
         if field_name == "tokenizer" and folder.is_dir():
             return None  # a real tokenizer on disk: read it
         return Architecture(name, "llm", cfg, vocab=cfg.get("vocab_size", recipe.vocab_size))
+    if part == "llava15":  # stage 0's parts in LLaVA's format (hilmd.artifacts.build_llava15)
+        if saved:
+            cfg = _strip(saved)
+        else:
+            cfg = dict(model_type="llava", image_token_index=recipe.vocab_size, vision_feature_layer=-2,
+                       vision_feature_select_strategy="default", tie_word_embeddings=recipe.llm["tie_word_embeddings"],
+                       text_config=dict(recipe.llm) | {"model_type": "llama", "vocab_size": recipe.vocab_size + 1},
+                       vision_config=dict(recipe.clip_vision) | {"model_type": "clip_vision_model"})
+        return Architecture(name, "llm", cfg, vocab=cfg["image_token_index"])
     if part == "projection":  # a linear layer whose shape the model fixes: no config
         return Architecture(name, "projection", {}, config_key="")
     if part in ("resnet50", "vit_b"):
         cfg = _strip(saved) if saved else dict(getattr(recipe, part))
         return Architecture(name, "spatial", cfg, encoder=part)
     raise UnknownWeights(
-        f"{path}: no stage-0 part {part!r} known (clip_vision, llm, tokenizer, projection, resnet50, vit_b)"
+        f"{path}: no stage-0 part {part!r} known (clip_vision, llm, tokenizer, projection, llava15, resnet50, vit_b)"
     )
 
 

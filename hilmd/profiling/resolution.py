@@ -4,6 +4,7 @@
         [--hrs-encoder hrs_resnet|resnet50|...] [--text full|visual] [--json] [--out results/profile]
     python -m hilmd.profile --params
     python -m hilmd.profile --reading        # which counting reproduces the paper's numbers
+    python -m hilmd.profile --bases          # LLaVA-1.5 / Qwen2.5-VL at 7B vs + SPS (profiling/bases.py)
 
 The model is ``hilmd.model.HiLMD`` itself, from ``configs/hilmd.yaml`` + ``configs/data/drama.yaml``
 + ``configs/scale/paper.yaml`` resolved by the CLI's parser, built on the ``meta`` device by
@@ -442,7 +443,11 @@ def write_outputs(rows: list[dict], counting: str, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilmd.profile", description=__doc__.split("\n")[0])
-    p.add_argument("--resolutions", type=int, nargs="+", default=[224, 336, 400, 448, 672, 1000])
+    p.add_argument("--resolutions", type=int, nargs="+", default=None,
+                   help="sides R (default 224 336 400 448 672 1000; with --bases 336 448 672 1000)")
+    p.add_argument("--bases", action="store_true",
+                   help="the modern bases (LLaVA-1.5, Qwen2.5-VL) at 7B: their own path at R vs + SPS "
+                        "(hilmd.profiling.bases) -> <out>/bases_cost.{md,json,png}")
     p.add_argument(
         "--counting",
         choices=["flops", "macs"],
@@ -473,6 +478,15 @@ def main(argv: list[str] | None = None) -> int:
         help="HRS encoder of the hilmd rows (default: configs/hilmd.yaml's, the paper's CNN)",
     )
     args = p.parse_args(argv)
+    if args.bases:
+        from hilmd.profiling import bases
+
+        rows, skipped = bases.profile(args.resolutions or bases.DEFAULT_RESOLUTIONS)
+        print(bases.write_outputs(rows, skipped, args.out))
+        print(f"wrote {args.out}/bases_cost.{{md,json,png}}", file=sys.stderr)
+        return 0
+    if args.resolutions is None:
+        args.resolutions = [224, 336, 400, 448, 672, 1000]
     if args.params:
         print(params_table(parameter_counts()))
         return 0

@@ -234,6 +234,8 @@ def build_table(
         "findings": check_findings(sweep.paper.get("findings") or [], results,
                                    {c["key"]: int(c.get("decimals", 1)) for c in columns}),
         "caption": sweep.paper.get("caption"),
+        # false: not a table of the paper (modern-bases): no paper column, no ordering against it
+        "paper_column": bool(sweep.paper.get("paper_column", True)),
         "scale": scale,
         "size_bins": size_bins,
         "columns": columns,
@@ -324,8 +326,11 @@ def to_markdown(table: dict) -> str:
     cols = table["columns"]
     has_group = any(r["group"] for r in table["rows"])
     lines = [f"# {table['sweep']} — {table.get('table') or ''}".rstrip(" —"), ""]
+    paper_col = table.get("paper_column", True)
     if table.get("caption"):
-        lines += [f"Paper: {table['caption']}", ""]
+        lines += [f"{'Paper' if paper_col else 'Table'}: {table['caption']}", ""]
+    if not paper_col:
+        lines += ["Not a table of the paper: no paper prints these rows, so there is no paper column.", ""]
     lines += [
         f"Scale: **{table['scale']}** · size bins: {_size_bins_text(table['size_bins'])} · source: {table.get('source', 'local')}",
         "",
@@ -333,7 +338,10 @@ def to_markdown(table: dict) -> str:
     head = (["Group"] if has_group else []) + ["Row"]
     for c in cols:
         h = c.get("header", c["key"])
-        head += [f"{h} paper", f"{h} ours"]
+        if not paper_col:
+            head.append(h)
+        else:
+            head += [f"{h} paper", f"{h} ours"]
     head += ["seeds", "status"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join("---" for _ in head) + "|")
@@ -343,22 +351,25 @@ def to_markdown(table: dict) -> str:
             v = r["values"][c["key"]]
             d = int(c.get("decimals", 1))
             paper = v["paper"]
-            cells.append(
-                _fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper))
-            )
+            paper_text = _fmt(_num(paper), d) if _num(paper) is not None else ("–" if paper is None else str(paper))
+            if not paper_col:   # one column: ours, or the row's own description (resolution) where no run value
+                cells.append(paper_text if c.get("ours", "") is None else _fmt_mean_std(v["ours"], v["std"], d))
+                continue
+            cells.append(paper_text)
             cells.append(_fmt_mean_std(v["ours"], v["std"], d))
         cells += [str(r["seeds"]), r["status"]]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):",
-        "",
-    ]
-    lines.append("| metric | rows | tau_b | verdict |")
-    lines.append("|---|---|---|---|")
-    for o in table["ordering"]:
-        tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
-        lines.append(f"| {o['header']} | {o['n']} | {tau} | {o['verdict']} |")
+    if paper_col:
+        lines += [
+            "",
+            "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):",
+            "",
+        ]
+        lines.append("| metric | rows | tau_b | verdict |")
+        lines.append("|---|---|---|---|")
+        for o in table["ordering"]:
+            tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
+            lines.append(f"| {o['header']} | {o['n']} | {tau} | {o['verdict']} |")
     if table.get("findings"):
         lines += ["", "The paper's findings, row against row (shown: the gap is larger than the spread, the "
                   "larger of the two rows' stds over seeds):", "",

@@ -13,7 +13,9 @@ One ``from_pretrained(folder)`` (``llm.kind: llava``, ``llm.pretrained``) gives 
 * ``llm.kind: llava`` -- its Llama (``model.language_model`` with ``lm_head``) as a causal LM, and
   the folder's tokenizer, whose ``<image>`` token must be the config's ``image_token_index``.
 
-Random (smoke): ``llm.config`` is the release's config as a dict (``text_config``,
+With ``llm.pretrained``, ``llm.config`` (if set) is what the row expects of the folder's config,
+checked key by key (the rows of sweeps/modern-bases.yaml name ``model_type`` and the feature
+selection). Random (smoke): ``llm.config`` is the release's config as a dict (``text_config``,
 ``vision_config``, optional top-level keys); ``text_config.vocab_size`` defaults to the tokenizer's
 size and ``image_token_index`` to its ``<image>`` id. The chat template: ``prompt.template: llava15``
 (``hilmd.text.CHAT_TEMPLATES``).
@@ -127,6 +129,21 @@ def _causal_lm(model: nn.Module) -> nn.Module:
     return causal
 
 
+EXPECTED_ONLY = ("vision_feature_layer", "vision_feature_select_strategy")
+
+
+def expect_config(folder: str, saved: dict, expected: dict, where: str = "llm.config") -> None:
+    """With a folder, ``llm.config`` is what the row expects of the folder's config (e.g.
+    ``{model_type: llava, vision_feature_layer: -2}``): every key it names must have that value."""
+    for key, want in expected.items():
+        have = saved.get(key, "<missing>")
+        if isinstance(want, dict) and isinstance(have, dict):
+            expect_config(folder, have, want, f"{where}.{key}")
+        elif have != want:
+            raise ValueError(f"{folder}: config.json has {key} = {have!r}, {where} expects {want!r} "
+                             "(another release than the row's?)")
+
+
 def load_release(s) -> tuple[nn.Module, object, str]:
     """-> (LlavaForConditionalGeneration, tokenizer, source) from ``llm.pretrained`` or ``llm.config``."""
     from transformers import LlavaConfig, LlavaForConditionalGeneration
@@ -134,10 +151,11 @@ def load_release(s) -> tuple[nn.Module, object, str]:
     folder = local_path(s.pretrained)
     dtype = getattr(torch, s.dtype) if s.dtype else None
     if folder:
+        expect_config(folder, LlavaConfig.from_pretrained(folder).to_dict(), s.config or {})
         tokenizer = build_tokenizer(local_path(s.tokenizer) or folder)
         model = LlavaForConditionalGeneration.from_pretrained(folder, dtype=dtype)
         source = folder
-    elif s.config:
+    elif s.config and set(s.config) - {"model_type", *EXPECTED_ONLY}:
         tokenizer = build_tokenizer(local_path(s.tokenizer))
         if IMAGE_TOKEN not in tokenizer.get_vocab():
             tokenizer.add_special_tokens({"additional_special_tokens": [IMAGE_TOKEN]},
@@ -146,6 +164,8 @@ def load_release(s) -> tuple[nn.Module, object, str]:
         if "text_config" not in cfg or "vision_config" not in cfg:
             raise ValueError("llm.kind llava: llm.config is the release's config as a dict, with text_config and "
                              f"vision_config (got keys {sorted(cfg)})")
+        if cfg.pop("model_type", BASE) != BASE:
+            raise ValueError(f"llm.kind llava: llm.config names model_type {s.config['model_type']!r}")
         text = {"model_type": "llama", "vocab_size": len(tokenizer), **cfg.pop("text_config")}
         vision = {"model_type": "clip_vision_model", **cfg.pop("vision_config")}
         cfg.setdefault("image_token_index", tokenizer.convert_tokens_to_ids(IMAGE_TOKEN))
@@ -175,6 +195,9 @@ def _llava_lm(s) -> LanguageModel:
     cfg = model.config
     lm = LanguageModel(_causal_lm(model), tokenizer, s.training, s.lora_r, s.lora_alpha, s.lora_dropout,
                        s.lora_target_modules)
-    tower = LlavaVisionTower(model.model.vision_tower, cfg.vision_feature_layer, cfg.vision_feature_select_strategy)
-    lm.release = Release(BASE, source, cfg, {"vision": tower, "projection": model.model.multi_modal_projector})
+    # llm.dtype is the LLM's: the tower and the projector run in float32, as the other bases' ViTs and
+    # projections do (the adapters beside them are float32; a trained projector is updated in float32)
+    tower = LlavaVisionTower(model.model.vision_tower.float(), cfg.vision_feature_layer,
+                             cfg.vision_feature_select_strategy)
+    lm.release = Release(BASE, source, cfg, {"vision": tower, "projection": model.model.multi_modal_projector.float()})
     return lm
