@@ -60,11 +60,15 @@ scale_values:
                       num_key_value_heads: 1, max_position_embeddings: 4096,
                       rope_scaling: {type: mrope, mrope_section: [2, 3, 3]}}
     data.init_args.video_size: {336: 32, 448: 56, 1000: 112}
+    model.init_args.vision.input_size: {448: 56, 1008: 112}    # Qwen's frame side (a multiple of 28)
+    model.init_args.llm.dtype: {bfloat16: null}
   tiny:
     model.init_args.llm.pretrained: {"${HILMD_LLAVA15_PATH}": artifacts/tiny-v3/llava15, "${HILMD_QWEN2_5_VL_PATH}": null}
     model.init_args.llm.config:
       '{"model_type": "qwen2_5_vl"}': *tiny_qwen
     data.init_args.video_size: {336: 64, 448: 112, 1000: 224}
+    model.init_args.vision.input_size: {448: 112, 1008: 224}
+    model.init_args.llm.dtype: {bfloat16: null}
 notes:
   - "Not in the paper: no paper column. The question: does the spatial perception stream still help a base that already sees 1000² natively, and at what cost against that base's own high-resolution path? The cost side: `python -m hilmd.profile --bases` (docs/paper_scale.md)."
   - "Every row: the query-aware detector (on I with the stream, on Z_v without), LoRA on the LLM (q_proj, v_proj), the tower frozen, the base's own projector trained, the base's own chat template; H at the token that template ends the answer with."

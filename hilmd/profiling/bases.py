@@ -61,6 +61,10 @@ def point(base: str, sps: bool, resolution: int) -> dict:
         over = {"data.init_args.video_size": resolution}
         if base == "LLaVA-1.5" and resolution != base_side:
             over["model.init_args.vision.input_size"] = resolution
+        if base == "Qwen2.5-VL":   # its frame side: R rounded to a multiple of 28 (Qwen's smart_resize)
+            from hilmd.model.bases.qwen2_5_vl import frame_side
+
+            over["model.init_args.vision.input_size"] = frame_side(resolution)
         row = own
     args = ["fit"] + [w for f in PAPER_CONFIGS for w in ("--config", f)] + _args(row, over)
     config = resolve(args, REPO)

@@ -104,6 +104,25 @@ LLAVA15_7B = dict(
                        num_hidden_layers=24, num_attention_heads=16, image_size=336, patch_size=14,
                        projection_dim=768),
 )
+# Qwen2.5-VL-7B-Instruct (its config.json): the 32-block ViT (1280 wide, window 112 px, full attention
+# at blocks 7 / 15 / 23 / 31, temporal patch 2, 2x2 merger to 3584), the Qwen2.5-7B LLM with mRoPE
+# sections [16, 24, 24]; vocabulary 152064 rows (the tokenizer's 151665 tokens).
+QWEN2_5_VL_7B = dict(
+    model_type="qwen2_5_vl",
+    image_token_id=151655,
+    video_token_id=151656,
+    vision_start_token_id=151652,
+    vision_end_token_id=151653,
+    tie_word_embeddings=False,
+    text_config=dict(hidden_size=3584, intermediate_size=18944, num_hidden_layers=28, num_attention_heads=28,
+                     num_key_value_heads=4, max_position_embeddings=128000, rms_norm_eps=1e-6,
+                     rope_theta=1000000.0, vocab_size=152064, sliding_window=32768, use_sliding_window=False,
+                     max_window_layers=28, bos_token_id=151643, eos_token_id=151645,
+                     rope_scaling={"type": "mrope", "mrope_section": [16, 24, 24]}),
+    vision_config=dict(depth=32, hidden_size=1280, intermediate_size=3420, num_heads=16, out_hidden_size=3584,
+                       patch_size=14, spatial_merge_size=2, temporal_patch_size=2, window_size=112,
+                       fullatt_block_indexes=[7, 15, 23, 31], tokens_per_second=2, hidden_act="silu"),
+)
 # The HRS backbones of Table HRES, as ``hilmd.model.hrs_encoder.build_backbone`` builds them.
 RESNET = dict(embedding_size=64, hidden_sizes=[256, 512, 1024, 2048], layer_type="bottleneck")
 RESNET50 = RESNET | {"depths": [3, 4, 6, 3]}
@@ -152,6 +171,8 @@ ARCHITECTURES: dict[str, Architecture] = {
     # a one-folder base: the whole release under llm (vision / projection take their parts from it);
     # the stand-in tokenizer's 32000 tokens get <image> at 32000, the config's image_token_index
     "HILMD_LLAVA15_PATH": Architecture("LLaVA-1.5-7B", "llm", LLAVA15_7B, vocab=32000),
+    # Qwen2.5-VL: the stand-in tokenizer's 151665 tokens get Qwen's chat / vision tokens after them
+    "HILMD_QWEN2_5_VL_PATH": Architecture("Qwen2.5-VL-7B-Instruct", "llm", QWEN2_5_VL_7B, vocab=151665),
     "HILMD_RESNET50_PATH": Architecture("ResNet-50", "spatial", RESNET50, encoder="resnet50"),
     "HILMD_RESNET101_PATH": Architecture("ResNet-101", "spatial", RESNET101, encoder="resnet101"),
     "HILMD_VIT_B_PATH": Architecture("ViT-B/16", "spatial", VIT_B, encoder="vit_b"),

@@ -110,14 +110,14 @@ RELEASE_MIN_PIXELS = 3136
 RELEASE_MAX_PIXELS = 12845056
 
 
-def frame_side(size: int, vision_config, min_pixels: int = RELEASE_MIN_PIXELS,
+def frame_side(size: int, vision_config=None, min_pixels: int = RELEASE_MIN_PIXELS,
                max_pixels: int = RELEASE_MAX_PIXELS) -> int:
     """The side Qwen's processor resizes a size x size frame to: its own ``smart_resize`` (a multiple of
     patch x merge = 28 nearest to ``size``, within the pixel bounds; with the release's bounds
-    1000 -> 1008, 448 -> 448)."""
+    1000 -> 1008, 448 -> 448). ``vision_config`` None: the releases' patch 14, merge 2."""
     from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import smart_resize
 
-    factor = vision_config.patch_size * vision_config.spatial_merge_size
+    factor = vision_config.patch_size * vision_config.spatial_merge_size if vision_config is not None else 28
     h, _ = smart_resize(size, size, factor=factor, min_pixels=min_pixels, max_pixels=max_pixels)
     return h
 
@@ -545,8 +545,11 @@ class QwenVisionStream(QwenVisionAdapters):
             cu, _ = get_vision_attention_seqlens(grid, cfg)
             self._precomputed[b] = dict(grid_thw=grid, window_index=window_index, cu_window_seqlens=cu_window,
                                         cu_seqlens=cu, position_ids=get_vision_position_ids(grid, cfg.spatial_merge_size))
-        pre = self._precomputed[b]
-        return {k: (v if k == "grid_thw" else _on(v, device)) for k, v in pre.items()}
+        pre = dict(self._precomputed[b])
+        pre["position_ids"] = pre["position_ids"].to(device)   # rotary angles: computed where the tokens are
+        for k in ("window_index", "cu_window_seqlens", "cu_seqlens"):
+            pre[k] = _on(pre[k], device)
+        return pre
 
     def forward(self, video: torch.Tensor, spatial: torch.Tensor | None = None) -> torch.Tensor:
         if video.ndim != 5 or video.shape[2] != 3:
@@ -684,17 +687,25 @@ class QwenLanguageModel(LanguageModel):
 def load_release(s) -> tuple[nn.Module, object, str]:
     """-> (Qwen2_5_VLForConditionalGeneration, tokenizer, source) from ``llm.pretrained`` or ``llm.config``
     (the release's config as a dict with ``text_config`` and ``vision_config``; random weights)."""
+    from transformers import Qwen2_5_VLConfig
+
+    from .llava import expect_config
+
     folder = local_path(s.pretrained)
     if folder:
+        # llm.config beside the folder: what the row expects of its config.json (e.g. model_type)
+        expect_config(folder, Qwen2_5_VLConfig.from_pretrained(folder).to_dict(), s.config or {})
         tokenizer = build_tokenizer(local_path(s.tokenizer) or folder)
         model = build(pretrained=folder, dtype=s.dtype)
         source = folder
-    elif s.config:
+    elif s.config and set(s.config) - {"model_type"}:
         tokenizer = build_tokenizer(local_path(s.tokenizer))
         missing = [t for t in SPECIAL_TOKENS if t not in tokenizer.get_vocab()]
         if missing:
             tokenizer.add_special_tokens({"additional_special_tokens": missing}, replace_extra_special_tokens=False)
         cfg = dict(s.config)
+        if cfg.pop("model_type", BASE) != BASE:
+            raise ValueError(f"llm.kind {BASE}: llm.config names model_type {s.config['model_type']!r}")
         if "text_config" not in cfg or "vision_config" not in cfg:
             raise ValueError(f"llm.kind {BASE}: llm.config is the release's config as a dict, with text_config and "
                              f"vision_config (got keys {sorted(cfg)})")
@@ -716,7 +727,9 @@ def load_release(s) -> tuple[nn.Module, object, str]:
 @LANGUAGE_MODELS.register(BASE)
 def _qwen_lm(s) -> LanguageModel:
     model, tokenizer, source = load_release(s)
-    visual = model.model.visual
+    # llm.dtype is the LLM's: the tower and the merger run in float32, as the other bases' ViTs and
+    # projections do (the adapters beside them are float32; a trained merger is updated in float32)
+    visual = model.model.visual.float()
     merger = visual.merger
     visual.merger = GroupTokens(visual.spatial_merge_unit)
     model.model.visual = None                  # the tower is the vision part's now
