@@ -268,3 +268,28 @@
   original: "return grid_thw.prod(-1) // (merge * merge)"
   replacement: "return grid_thw.prod(-1) // merge"
   tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-template-answer-end-wrong
+  why: "the qwen2_5_vl chat template closes the answer with the tokenizer's eos instead of <|im_end|>: H is read at the wrong token"
+  file: hilmd/text.py
+  original: '                               answer_end="<|im_end|>"),'
+  replacement: '                               answer_end=None),'
+  tests: [tests/test_base_qwen2_5_vl.py]
+
+- id: qwen-decoding-step-without-rope-delta
+  why: "a decoding step HiLMD runs itself (H at the answer's last token) gets Qwen's 1-D position without the mRoPE delta"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: 'kwargs["position_ids"] = (pos + module.rope_deltas.to(pos.device))[None].expand(3, -1, -1)'
+  replacement: 'kwargs["position_ids"] = pos[None].expand(3, -1, -1)'
+  tests: [tests/test_base_qwen2_5_vl.py]
+
+- id: qwen-text-positions-only
+  why: "Qwen2.5-VL's LLM reads plain 1-D positions on all three mRoPE axes (the clip's t / h / w ignored)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: |-
+    pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
+            return pos
+  replacement: |-
+    pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
+            return index[None].expand(3, -1, -1)
+  tests: [tests/test_base_qwen2_5_vl.py]

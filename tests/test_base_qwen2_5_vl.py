@@ -157,8 +157,7 @@ def test_p_adapters_are_placed_among_the_full_attention_blocks(release):
 def test_bad_settings_name_the_key(release):
     with pytest.raises(ValueError, match="vision.input_size: Qwen2.5-VL needs the frame side"):
         qwen_model(release, vision={"input_size": 100})
-    with pytest.raises(ValueError, match="vision.pool_tokens"):
-        qwen_model(release, vision={"pool_tokens": 4})
+    assert qwen_model(release, vision={"pool_tokens": 4}).num_visual_tokens == 48   # not read: the merger's
     with pytest.raises(ValueError, match="llm.kind is not qwen2_5_vl"):
         HiLMD(**tiny_settings(vision={"kind": "qwen2_5_vl", "pretrained": None, "config": None},
                               projection={"type": "linear"}))

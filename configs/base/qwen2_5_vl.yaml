@@ -26,7 +26,6 @@ model:
       st_adapter: false
       video: true               # the clip through Qwen's video input (false: the last frame as an image)
       input_size: 448           # the frame side Qwen reads (a multiple of 28)
-      pool_tokens: null         # Qwen's merger sets its tokens
     spatial:
       enabled: false
       num_p_adapters: 4         # with spatial.enabled: Qwen's full-attention blocks

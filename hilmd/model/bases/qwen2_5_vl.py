@@ -479,7 +479,8 @@ class QwenVisionStream(QwenVisionAdapters):
     video B x L x 3 x S x S in [0, 1] -> Qwen's video input (the odd frame: the last repeated; frames
     resized to ``vision.input_size``, a multiple of 28) -> the tower with the adapters -> B x N_v x
     (m^2 C): each merge group's tokens in the merger's output order, for the merger (the projection).
-    ``video: false`` reads the last frame alone (an image: the frame twice in its temporal patch)."""
+    ``video: false`` reads the last frame alone (an image: the frame twice in its temporal patch).
+    ``vision.pool_tokens`` and ``vision.config`` are not read (the release's merger and tower fix them)."""
 
     def __init__(self, vit: QwenTower, kind: str, num_frames: int, st_adapter: bool = False,
                  st_adapter_blocks: list[int] | None = None, st_adapter_dim: int = 384, st_kernel_t: int = 3,
@@ -496,9 +497,8 @@ class QwenVisionStream(QwenVisionAdapters):
         super().__init__(vit.visual, p_adapters, st)
         self.vit = vit
         self.kind = kind
-        if pool_tokens is not None:
-            raise ValueError(f"vision.pool_tokens: Qwen2.5-VL's own 2x2 merger sets its tokens; must be null, "
-                             f"got {pool_tokens}")
+        # vision.pool_tokens is not read: Qwen's own 2x2 merger sets its tokens (a scale overlay's pooling
+        # budget for the CLIP-like towers does not apply, as vision.config does not)
         factor = cfg.patch_size * cfg.spatial_merge_size
         if input_size is None or input_size % factor:
             raise ValueError(f"vision.input_size: Qwen2.5-VL needs the frame side it reads, a multiple of "
