@@ -236,3 +236,10 @@
   original: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>")'
   replacement: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="<pad>")'
   tests: [tests/test_base_llava.py]
+
+- id: stage0-llava-projector-half
+  why: "the stage-0 LLaVA's 2-layer projector drops the -I half: GELU(x) alone is not the aligned linear map"
+  file: hilmd/artifacts.py
+  original: "        l1.weight[c:2 * c] = -eye\n"
+  replacement: "        l1.weight[c:2 * c] = 0\n"
+  tests: [tests/test_base_llava.py]

@@ -237,3 +237,27 @@ def test_stage0_llava_is_stage0_s_parts_in_llava_format(tmp_path):
     assert torch.equal(got[..., : len(tok)], want)
     state = model.vision.vit.tower.state_dict()
     assert all(torch.equal(v, state[k]) for k, v in tower.state_dict().items())
+
+
+def test_llava_rows_carry_the_base_config_s_keys():
+    """The modern-bases rows are configs/base/llava15.yaml's keys (so that scale_values reach them):
+    each LLaVA row holds every key of the base config with its value, and differs only on its axis."""
+    import yaml
+    from model_helpers import ROOT
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            key = f"{prefix}{k}"
+            if isinstance(v, dict) and k not in ("config",):
+                out.update(flat(v, key + "."))
+            else:
+                out[key] = v
+        return out
+
+    base = flat(yaml.safe_load((ROOT / "configs/base/llava15.yaml").read_text()))
+    axes = {"llava15": {}, "llava15-st": {"model.init_args.vision.st_adapter": True},
+            "llava15-sps": {"model.init_args.spatial.enabled": True}}
+    for name, axis in axes.items():
+        row = yaml.safe_load((ROOT / f"sweeps/rows/modern-bases/{name}.yaml").read_text())
+        assert {**base, **axis} == row, name
