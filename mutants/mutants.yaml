@@ -237,6 +237,13 @@
   replacement: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="<pad>")'
   tests: [tests/test_base_llava.py]
 
+- id: stage0-llava-projector-half
+  why: "the stage-0 LLaVA's 2-layer projector drops the -I half: GELU(x) alone is not the aligned linear map"
+  file: hilmd/artifacts.py
+  original: "        l1.weight[c:2 * c] = -eye\n"
+  replacement: "        l1.weight[c:2 * c] = 0\n"
+  tests: [tests/test_base_llava.py]
+
 - id: qwen-packed-tokens-attend-another-clips-i
   why: "Qwen2.5-VL's packed batch: every token's P-Adapter attends to clip 0's spatial tokens I"
   file: hilmd/model/bases/qwen2_5_vl.py
