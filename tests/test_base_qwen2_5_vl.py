@@ -187,3 +187,46 @@ def test_random_release_from_config_dicts_trains_a_step():
     assert not any(n.startswith("vision.vit.") for n, _ in named)
     missing = [n for n, p in named if p.grad is None or not p.grad.any()]
     assert not missing, missing
+
+
+def test_qwen_rows_carry_the_base_config_s_keys():
+    """The modern-bases Qwen rows are configs/base/qwen2_5_vl.yaml's keys (so that scale_values reach
+    them), each differing only on its axis."""
+    import yaml
+    from model_helpers import ROOT
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            if isinstance(v, dict) and k != "config":
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    base = flat(yaml.safe_load((ROOT / "configs/base/qwen2_5_vl.yaml").read_text()))
+    axes = {"qwen2_5_vl-448": {}, "qwen2_5_vl-448-sps": {"model.init_args.spatial.enabled": True},
+            "qwen2_5_vl-native": {"data.init_args.video_size": 1000, "model.init_args.vision.input_size": 1008}}
+    for name, axis in axes.items():
+        row = yaml.safe_load((ROOT / f"sweeps/rows/modern-bases/{name}.yaml").read_text())
+        assert {**base, **axis} == row, name
+    assert q.frame_side(1000) == 1008
+
+
+def test_the_base_config_with_its_smoke_overlay_builds_through_the_cli_parser():
+    """configs/base/qwen2_5_vl.yaml + configs/base/qwen2_5_vl.smoke.yaml, resolved as the CLI composes
+    them: a random release from config dicts, 48 visual tokens per 112² clip, P-Adapters at [1, 3]."""
+    from model_helpers import ROOT
+
+    from hilmd.sweeps.check import resolve
+
+    files = ["configs/hilmd.yaml", "configs/data/drama.yaml", "configs/scale/smoke.yaml",
+             "configs/base/qwen2_5_vl.yaml", "configs/base/qwen2_5_vl.smoke.yaml"]
+    config = resolve(["fit"] + [w for f in files for w in ("--config", f)] +
+                     ["--model.init_args.spatial.enabled=true"], ROOT)
+    args = config["model"]["init_args"]
+    torch.manual_seed(0)
+    model = HiLMD(**{k: v for k, v in args.items()})
+    assert model.num_visual_tokens == 48 and config["data"]["init_args"]["video_size"] == 112
+    assert sorted(int(b) for b in model.vision.p_adapters) == [1, 3]
+    assert model.text_processor.eos_token_id == model.text_processor.tokenizer.convert_tokens_to_ids("<|im_end|>")

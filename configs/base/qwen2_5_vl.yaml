@@ -8,7 +8,7 @@
 # 3 x 256 = 768 visual tokens, 1 s per temporal patch for mRoPE's time axis (a 2 s clip).
 # No spatial perception stream and no ST-Adapters (Qwen's own temporal path: the tower never mixes
 # temporal patches, the LLM does, with mRoPE time). The table's other Qwen rows:
-#   "+SPS": spatial.enabled=true, spatial.num_p_adapters=4 (P-Adapters at the 4 full-attention blocks;
+#   "+SPS": spatial.enabled=true (P-Adapters at the 4 full-attention blocks, num_p_adapters below;
 #           the HRS encoder reads the 1000² HR frame of the data, data.hr_size 1000);
 #   native: data.video_size=1000, vision.input_size=1008 (smart_resize of 1000: 3 x 1296 visual tokens).
 #   python -m hilmd.cli fit --config configs/hilmd.yaml --config configs/data/drama.yaml \
@@ -24,7 +24,6 @@ model:
       kind: qwen2_5_vl
       pretrained: null          # the tower comes from the release folder (llm.pretrained); vision.config is not read
       st_adapter: false
-      video: true               # the clip through Qwen's video input (false: the last frame as an image)
       input_size: 448           # the frame side Qwen reads (a multiple of 28)
     spatial:
       enabled: false

@@ -5,6 +5,7 @@ model.init_args.vision.pretrained: null
 model.init_args.vision.st_adapter: false
 model.init_args.vision.input_size: 448
 model.init_args.spatial.enabled: false
+model.init_args.spatial.num_p_adapters: 4          # Qwen's 4 full-attention blocks (7, 15, 23, 31 in the 7B), with the stream
 model.init_args.projection.type: qwen2_5_vl_merger
 model.init_args.projection.pretrained: null
 model.init_args.projection.proj_pretrained: null
