@@ -128,8 +128,8 @@
 - id: num-p-adapters-ignored
   why: the built model has 2 P-Adapters whatever spatial.num_p_adapters says
   file: hilmd/model/build.py
-  original: "else p_adapter_blocks(n_blocks, spatial.num_p_adapters))"
-  replacement: "else p_adapter_blocks(n_blocks, 2))"
+  original: "else place(spatial.num_p_adapters))"
+  replacement: "else place(2))"
   tests: [tests/test_sweep_cells_built.py]
 
 - id: tune-params-dropped
@@ -250,3 +250,102 @@
   original: "    if name not in registry or registry.get(name).config is None:"
   replacement: "    if name not in (\"hrs_resnet\", \"none\") or registry.get(name).config is None:"
   tests: [tests/test_sweep_check.py]
+
+- id: llava-feature-layer-last
+  why: "LLaVA's visual tokens read from the last CLIP block (feature layer -1) instead of the release's vision_feature_layer (-2)"
+  file: hilmd/model/bases/llava.py
+  original: "h = out.hidden_states[self.feature_layer]"
+  replacement: "h = out.hidden_states[-1]"
+  tests: [tests/test_base_llava.py]
+
+- id: llava-cls-kept
+  why: "LLaVA's tower keeps CLS under vision_feature_select_strategy default: one image token more than the processor writes"
+  file: hilmd/model/bases/llava.py
+  original: 'self.keeps_cls = select_strategy == "full"'
+  replacement: 'self.keeps_cls = select_strategy != "full"'
+  tests: [tests/test_base_llava.py]
+
+- id: llava-final-norm-on-tokens
+  why: "alpha = 0 is not LLaVA's own forward: CLIP's post_layernorm applied to the selected tokens (LLaVA reads them before it)"
+  file: hilmd/model/bases/llava.py
+  original: "VisionTower(None, final_norm_on_tokens=False, from_release=_vision_from_release)"
+  replacement: "VisionTower(None, final_norm_on_tokens=True, from_release=_vision_from_release)"
+  tests: [tests/test_base_llava.py]
+
+- id: chat-template-answer-end-ignored
+  why: "the chat template's answer-end token is ignored (the tokenizer's eos closes the answer, and H is read there)"
+  file: hilmd/text.py
+  original: "            self.eos_token_id = end\n"
+  replacement: "            pass\n"
+  tests: [tests/test_base_llava.py]
+
+- id: llava15-template-answer-end-wrong
+  why: "the llava15 chat template names another token than </s> as the answer's end: H is read at the wrong token"
+  file: hilmd/text.py
+  original: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>")'
+  replacement: 'ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="<pad>")'
+  tests: [tests/test_base_llava.py]
+
+- id: stage0-llava-projector-half
+  why: "the stage-0 LLaVA's 2-layer projector drops the -I half: GELU(x) alone is not the aligned linear map"
+  file: hilmd/artifacts.py
+  original: "        l1.weight[c:2 * c] = -eye\n"
+  replacement: "        l1.weight[c:2 * c] = 0\n"
+  tests: [tests/test_base_llava.py]
+
+- id: qwen-packed-tokens-attend-another-clips-i
+  why: "Qwen2.5-VL's packed batch: every token's P-Adapter attends to clip 0's spatial tokens I"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: |-
+    if self._entry_sample is None:
+                return entry
+  replacement: |-
+    if self._entry_sample is None:
+                return torch.zeros_like(entry)
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-window-order-ignored
+  why: "Qwen2.5-VL's tokens are taken in patch order although the tower runs its blocks in window order (a temporal adapter with spatial extent mixes the wrong neighbours)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "return places[window_permutation(grid_thw, vision_config)]"
+  replacement: "return places"
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-alpha-zero-not-identity
+  why: "Qwen2.5-VL's P-Adapters are built ungated, so alpha = 0 does not give transformers' own forward"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "p = {k: PAdapter(dim, spatial_dim, num_heads, gated=alpha_gate) for k in blocks}"
+  replacement: "p = {k: PAdapter(dim, spatial_dim, num_heads, gated=False) for k in blocks}"
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-image-token-count
+  why: "Qwen2.5-VL's visual tokens per clip counted without the 2x2 merge (t*h*w/m instead of t*h*w/m^2)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: "return grid_thw.prod(-1) // (merge * merge)"
+  replacement: "return grid_thw.prod(-1) // merge"
+  tests: [tests/test_qwen2_5_vl.py]
+
+- id: qwen-template-answer-end-wrong
+  why: "the qwen2_5_vl chat template closes the answer with the tokenizer's eos instead of <|im_end|>: H is read at the wrong token"
+  file: hilmd/text.py
+  original: '                               answer_end="<|im_end|>"),'
+  replacement: '                               answer_end=None),'
+  tests: [tests/test_base_qwen2_5_vl.py]
+
+- id: qwen-decoding-step-without-rope-delta
+  why: "a decoding step HiLMD runs itself (H at the answer's last token) gets Qwen's 1-D position without the mRoPE delta"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: 'kwargs["position_ids"] = (pos + module.rope_deltas.to(pos.device))[None].expand(3, -1, -1)'
+  replacement: 'kwargs["position_ids"] = pos[None].expand(3, -1, -1)'
+  tests: [tests/test_base_qwen2_5_vl.py]
+
+- id: qwen-text-positions-only
+  why: "Qwen2.5-VL's LLM reads plain 1-D positions on all three mRoPE axes (the clip's t / h / w ignored)"
+  file: hilmd/model/bases/qwen2_5_vl.py
+  original: |-
+    pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
+            return pos
+  replacement: |-
+    pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
+            return index[None].expand(3, -1, -1)
+  tests: [tests/test_base_qwen2_5_vl.py]

@@ -55,21 +55,28 @@ def build_model(settings: dict) -> Parts:
     # -- spatial perception stream: HRS encoder (BACKBONES[spatial.encoder]) + P-Adapters -------------
     spatial_encoder = None
     p_adapters: dict[int, PAdapter] = {}
-    vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained))
+    # a one-folder base (hilmd.model.bases: LLaVA, Qwen2.5-VL) hands its tower and projector over from
+    # the LLM's load
+    release, llm.release = llm.release, None
+    vit = build_vit(vision.kind, vision.config, local_path(vision.pretrained), release)
+    tower = VISION_TOWERS.get(vision.kind)
     if spatial.enabled:
         backbone = build_backbone(spatial.encoder, spatial.config, local_path(spatial.pretrained))
         spatial_encoder = HRSEncoder(backbone, spatial.num_scales, spatial.dim)
-        tower = VISION_TOWERS.get(vision.kind)
         n_blocks = len(tower.blocks(vit))
+        # a tower may place num_p_adapters itself (Qwen2.5-VL: among its full-attention blocks)
+        place = getattr(vit, "place_p_adapters", None) or (lambda k: p_adapter_blocks(n_blocks, k))
         blocks = (list(spatial.p_adapter_blocks) if spatial.p_adapter_blocks is not None
-                  else p_adapter_blocks(n_blocks, spatial.num_p_adapters))
+                  else place(spatial.num_p_adapters))
         p_adapters = {b: PAdapter(tower.hidden_size(vit), spatial.dim, spatial.num_heads, spatial.alpha_gate)
                       for b in blocks}
 
     # -- temporal reasoning stream: frozen ViT (VISION_TOWERS[vision.kind]) + ST- / P-Adapters --------
-    stream = TemporalStream(vit, vision.kind, vision.num_frames, vision.st_adapter, vision.st_adapter_blocks,
-                            vision.st_adapter_dim, vision.st_kernel_t, p_adapters, vision.pool_tokens,
-                            vision.input_size, vision.gradient_checkpointing, vision.video)
+    # (a tower may bring its own stream: Qwen2.5-VL's packed, windowed video tower)
+    stream = (tower.stream or TemporalStream)(
+        vit, vision.kind, vision.num_frames, vision.st_adapter, vision.st_adapter_blocks, vision.st_adapter_dim,
+        vision.st_kernel_t, p_adapters, vision.pool_tokens, vision.input_size, vision.gradient_checkpointing,
+        vision.video)
 
     # -- projection (PROJECTIONS[projection.type]) -------------------------------------------------
     p = projection
@@ -79,7 +86,7 @@ def build_model(settings: dict) -> Parts:
             for k in ("pretrained", "video_pretrained", "proj_pretrained")}
     proj = p_spec.build(ProjectionInputs(
         p, stream.dim, stream.num_frames, stream.tokens_per_frame, llm_dim, **path,
-        instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None))
+        instruct_pretrained=local_path(p.instruct_pretrained) if p.instruction_aware else None, release=release))
 
     # -- text side: placeholders, answer mask, boxes as text ---------------------------------------
     box_text = det_spec.box_text(detector) if det_spec.box_text is not None else None

@@ -12,6 +12,7 @@ from typing import Literal
 
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
 
+from . import bases  # noqa: F401  (the one-folder bases register their parts with the registries)
 from .detector import DETECTORS
 from .hidden import TOKENS
 from .hrs_encoder import BACKBONES
@@ -143,7 +144,7 @@ class GenerationSettings:
 @dataclass
 class PromptSettings:
     text: str = DEFAULT_PROMPT
-    template: str = DEFAULT_TEMPLATE
+    template: str = DEFAULT_TEMPLATE              # a chat template's name (hilmd.text.CHAT_TEMPLATES: minigpt4, llava15) or a format string
     max_answer_tokens: int | None = None
 
 

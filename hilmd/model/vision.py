@@ -54,13 +54,22 @@ class VisionTower:
     MiniGPT-4's ``ln_vision``, to every token). The hook points: ``blocks(vit)``, the transformer
     blocks the ST- / P-Adapters hook (in order); ``hidden_size(vit)``, their width C. The tower also
     has ``config.image_size`` / ``config.patch_size`` and takes ``pixel_values`` (and
-    ``interpolate_pos_encoding``). ``config``: what reads ``vision.config`` (the preflight's check)."""
+    ``interpolate_pos_encoding``). ``config``: what reads ``vision.config`` (the preflight's check).
 
-    build: Callable[[dict | None, str | None], nn.Module]
+    ``from_release``: the tower is a part of a one-folder base (``hilmd.model.bases``) and is taken
+    from the release its LLM kind read (``build`` is then None). Such a tower may hand over its
+    tokens without CLS (attribute ``keeps_cls = False``) and list in ``blocks`` only the blocks that
+    reach its features (LLaVA's feature layer -2). ``stream``: a tower that is no batch of frames
+    through its blocks (Qwen2.5-VL's packed, windowed video tower) brings its own stream, built with
+    TemporalStream's arguments (None: TemporalStream)."""
+
+    build: Callable[[dict | None, str | None], nn.Module] | None
     final_norm_on_tokens: bool = False
     config: ConfigReader | None = None
     blocks: Callable[[nn.Module], nn.ModuleList] = _encoder_layers
     hidden_size: Callable[[nn.Module], int] = _hidden_size
+    from_release: Callable[[object], nn.Module] | None = None
+    stream: Callable[..., nn.Module] | None = None
 
 
 VISION_TOWERS: Registry[VisionTower] = Registry("vision.kind", VisionTower)
@@ -87,8 +96,15 @@ VISION_TOWERS.register("blip2", VisionTower(   # EVA-CLIP ViT-g/14
     _blip2, final_norm_on_tokens=False, config=hf_config("Blip2VisionConfig")))
 
 
-def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None) -> nn.Module:
-    return VISION_TOWERS.get(kind).build(config, pretrained)
+def build_vit(kind: str, config: dict | None = None, pretrained: str | None = None, release=None) -> nn.Module:
+    """The tower ``vision.kind`` names; ``release``: the one-folder base the LLM kind read (or None)."""
+    entry = VISION_TOWERS.get(kind)
+    if entry.from_release is not None:
+        if pretrained:   # (vision.config is not read: a scale overlay's tower size does not apply)
+            raise ValueError(f"vision.kind {kind}: the tower comes from the release folder the LLM kind reads "
+                             f"(llm.pretrained); vision.pretrained must be null, got {pretrained!r}")
+        return entry.from_release(release)
+    return entry.build(config, pretrained)
 
 
 def _checkpointed(forward):
@@ -121,6 +137,7 @@ class TemporalStream(nn.Module):
         self.kind = kind
         tower = VISION_TOWERS.get(kind)
         self.final_norm = tower.final_norm_on_tokens
+        self.has_cls = getattr(vit, "keeps_cls", True)   # LLaVA's tower drops CLS itself
         cfg = vit.config
         self.dim = tower.hidden_size(vit)
         # input_size: the frame size the ViT runs at; another size than the tower's own interpolates
@@ -157,7 +174,7 @@ class TemporalStream(nn.Module):
             if side * side != pool_tokens or side > self.grid:
                 raise ValueError(f"pool_tokens must be a square <= {self.grid ** 2}, got {pool_tokens}")
         self.pool_tokens = pool_tokens
-        self.tokens_per_frame = pool_tokens if pool_tokens is not None else self.grid**2 + 1
+        self.tokens_per_frame = pool_tokens if pool_tokens is not None else self.grid**2 + int(self.has_cls)
         self.num_tokens = self.num_frames * self.tokens_per_frame
         self.register_buffer("mean", torch.tensor(CLIP_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(CLIP_STD).view(1, 3, 1, 1), persistent=False)
@@ -222,7 +239,7 @@ class TemporalStream(nn.Module):
         if self.pool_tokens is not None:
             g = self.grid
             side = int(round(self.pool_tokens**0.5))
-            grid = out[:, 1:].transpose(1, 2).reshape(out.shape[0], self.dim, g, g)
+            grid = (out[:, 1:] if self.has_cls else out).transpose(1, 2).reshape(out.shape[0], self.dim, g, g)
             out = F.adaptive_avg_pool2d(grid, side).flatten(2).transpose(1, 2)
         assert out.shape[1] == self.tokens_per_frame, (out.shape, self.tokens_per_frame)
         return out.reshape(b, self.num_tokens, self.dim)
