@@ -1,7 +1,7 @@
 """``python -m hilmd.profile``: the entry point of the profile at the paper's sizes
-(``hilmd.profiling.resolution``)."""
+(``hilmd.profiling.cli``)."""
 
-from hilmd.profiling.resolution import main
+from hilmd.profiling.cli import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

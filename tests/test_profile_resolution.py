@@ -6,6 +6,7 @@ import time
 import pytest
 
 from hilmd.profiling import resolution as prof
+from hilmd.profiling.cli import main as profile_main
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +18,7 @@ def run(tmp_path_factory):
     buf = io.StringIO()
     t = time.time()
     with contextlib.redirect_stdout(buf):
-        assert prof.main(["--resolutions", "224", "1000", "--json", "--out", str(out)]) == 0
+        assert profile_main(["--resolutions", "224", "1000", "--json", "--out", str(out)]) == 0
     return json.loads(buf.getvalue()), out, time.time() - t
 
 

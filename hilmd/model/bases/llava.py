@@ -33,7 +33,7 @@ from ..llm import LANGUAGE_MODELS, LanguageModel, build_tokenizer
 from ..paths import local_path
 from ..projection import PROJECTIONS, ProjectionInputs
 from ..vision import VISION_TOWERS, VisionTower
-from . import Release, require_release
+from .release import Release, require_release
 
 BASE = "llava"
 IMAGE_TOKEN = "<image>"

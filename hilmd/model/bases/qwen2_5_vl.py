@@ -54,7 +54,7 @@ from ..paths import local_path
 from ..projection import PROJECTIONS, ProjectionInputs
 from ..st_adapter import STAdapter
 from ..vision import VISION_TOWERS, VisionTower
-from . import Release, require_release
+from .release import Release, require_release
 
 # Qwen2-VL / Qwen2.5-VL image and video processors normalise with OpenAI CLIP's statistics.
 QWEN_MEAN = (0.48145466, 0.4578275, 0.40821073)

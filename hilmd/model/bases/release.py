@@ -1,0 +1,33 @@
+"""The parts of a one-folder base between its LLM kind's load and the factories that take them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from torch import nn
+
+
+@dataclass
+class Release:
+    """The parts of a one-folder base that its LLM kind did not keep, until a part's factory takes them."""
+
+    base: str                         # the base's name ("llava"): the kinds that may take its parts
+    source: str                       # the folder, or "random config" (error messages)
+    config: object                    # the release's transformers config (LlavaConfig, ...)
+    parts: dict[str, nn.Module] = field(default_factory=dict)   # "vision", "projection"
+
+    def take(self, part: str, base: str, setting: str) -> nn.Module:
+        """The release's ``part``, once. ``base``: the base the asking kind belongs to."""
+        if self.base != base:
+            raise ValueError(f"{setting}: {base}'s part needs llm.kind {base} (one release folder), "
+                             f"but the LLM comes from {self.base}")
+        if part not in self.parts:
+            raise RuntimeError(f"{setting}: the {part} of {self.base} ({self.source}) was taken already")
+        return self.parts.pop(part)
+
+
+def require_release(release: Release | None, base: str, setting: str) -> Release:
+    if release is None:
+        raise ValueError(f"{setting}: {base} takes this part from the release folder that llm.kind {base} "
+                         f"reads (llm.pretrained), but llm.kind is not {base}")
+    return release
