@@ -438,7 +438,12 @@ def build_llava15(root: Path) -> Path:
     model.model.vision_tower.load_state_dict(tower.state_dict())
     model.model.language_model.load_state_dict(llama.model.state_dict())
     model.lm_head.load_state_dict(llama.lm_head.state_dict())
-    llava_projector(proj["weight"], proj["bias"], model.model.multi_modal_projector)
+    d, c = proj["weight"].shape
+    if 2 * c <= d:
+        llava_projector(proj["weight"], proj["bias"], model.model.multi_modal_projector)
+        init = "the aligned linear map, exactly (llava_projector)"
+    else:   # too narrow an LLM for the exact form (a test recipe): LLaVA's own random init, stated
+        init = f"random (LLaVA's init): 2 x {c} > {d}, no exact form of the {c} -> {d} map"
     tmp = out.with_name(out.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     model.save_pretrained(tmp)
@@ -447,6 +452,9 @@ def build_llava15(root: Path) -> Path:
                                 image_mean=list(CLIP_MEAN), image_std=list(CLIP_STD))
     LlavaProcessor(image_processor=images, tokenizer=tokenizer, patch_size=int(vcfg["patch_size"]),
                    vision_feature_select_strategy="default", num_additional_image_tokens=1).save_pretrained(tmp)
+    (tmp / "hilmd_stage0.json").write_text(json.dumps(
+        {"from": ["clip_vision", "llm", "projection"], "multi_modal_projector": init,
+         "image_token_index": image_id, "vision_feature_layer": -2}, indent=2) + "\n")
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
     return out

@@ -20,7 +20,7 @@ def mini_artifacts(tmp_path_factory):
 
 def test_stage0_writes_every_artifact_with_its_record(mini_artifacts):
     out, record = mini_artifacts
-    for name in ("tokenizer", "llm", "clip", "clip_vision", "projection", "resnet50", "vit_b"):
+    for name in ("tokenizer", "llm", "clip", "clip_vision", "projection", "llava15", "resnet50", "vit_b"):
         assert (out / name).is_dir(), name
     saved = json.loads((out / "stage0.json").read_text())
     assert saved["recipe"]["version"] == "tiny-v3" and saved["recipe"]["clips"] == 16
@@ -44,7 +44,7 @@ def test_stage0_is_deterministic(mini_artifacts, tmp_path):
     build(again, Stage0Recipe(**MINI), progress=False)
     from safetensors.torch import load_file
 
-    for name in ("llm", "clip_vision", "projection", "resnet50"):
+    for name in ("llm", "clip_vision", "projection", "resnet50", "llava15"):
         a, b = load_file(out / name / "model.safetensors"), load_file(again / name / "model.safetensors")
         assert a.keys() == b.keys()
         for k in a:

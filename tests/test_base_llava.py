@@ -261,3 +261,14 @@ def test_llava_rows_carry_the_base_config_s_keys():
     for name, axis in axes.items():
         row = yaml.safe_load((ROOT / f"sweeps/rows/modern-bases/{name}.yaml").read_text())
         assert {**base, **axis} == row, name
+
+
+def test_stage0_llava_too_narrow_for_the_exact_projector_says_so(tmp_path):
+    from transformers import LlavaConfig
+    from transformers.models.llava.modeling_llava import LlavaMultiModalProjector
+
+    from hilmd.artifacts import llava_projector
+
+    cfg = LlavaConfig(text_config={**TEXT}, vision_config={**VISION})
+    with pytest.raises(ValueError, match="2 x 32 <= 32"):
+        llava_projector(torch.zeros(32, 32), torch.zeros(32), LlavaMultiModalProjector(cfg))
