@@ -20,6 +20,13 @@
             return [n - 2]
   tests: [tests/test_data_frame_order.py]
 
+- id: hr-frames-one-not-mean
+  why: "with num_hr_frames K > 1 the HRS encoder's tokens come from the last of the K frames, not their average"
+  file: hilmd/model/hrs_encoder.py
+  original: "t = t.view(b, k, t.shape[1], self.dim).mean(dim=1)"
+  replacement: "t = t.view(b, k, t.shape[1], self.dim)[:, -1]"
+  tests: [tests/test_model_units.py]
+
 - id: caption-loss-unshifted
   why: L_cap compares position t's logits with token t (no shift)
   file: hilmd/model/loss.py

@@ -191,3 +191,40 @@ def test_wrong_number_of_frames_raises():
     batch["video"] = batch["video"][:, :2]
     with pytest.raises(ValueError, match="frames"):
         model(batch)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_k_hr_frames_give_the_mean_of_the_per_frame_tokens(k):
+    """Table frame's multi-frame rows ("avg-pooled"): K HR frames -> per scale the mean of the tokens
+    each frame alone gives; K equal frames -> the one frame's tokens; the mean differs from every
+    single frame's (so no frame stands in for the average)."""
+    torch.manual_seed(0)
+    enc = HRSEncoder(build_backbone("hrs_resnet", {"widths": [8, 16, 32, 64], "depths": [1, 1, 1, 1]}),
+                     num_scales=3, dim=12).eval()
+    hr = torch.rand(2, k, 3, 64, 96)
+    with torch.no_grad():
+        per_frame = [enc(hr[:, i:i + 1]) for i in range(k)]
+        together = enc(hr)
+        same = enc(hr[:, :1].expand(-1, k, -1, -1, -1).contiguous())
+    for s, t in enumerate(together):
+        mean = torch.stack([f[s] for f in per_frame]).mean(dim=0)
+        assert torch.allclose(t, mean, atol=1e-5), s
+        assert all((t - f[s]).abs().max() > 1e-3 for f in per_frame), s
+        assert torch.allclose(same[s], per_frame[0][s], atol=1e-5), s
+
+
+def test_k_hr_frames_reach_the_built_model_as_their_mean():
+    """Through the built model (HRS encoder, P-Adapters, detector keys): with K = 2 HR frames the
+    scales I_i it computes are the mean of each frame's alone, and Z_v differs from each frame's."""
+    model = tiny_model().eval()
+    with torch.no_grad():
+        for name, p in model.named_parameters():   # open the P-Adapters' gates (0 at init): I reaches Z_v
+            if name.endswith(".alpha"):
+                p.fill_(0.5)
+        batch = tiny_batch(model, num_hr=2)
+        z2, s2 = model.encode_visual(batch)
+        z_a, s_a = model.encode_visual(dict(batch, hr=batch["hr"][:, :1]))
+        z_b, s_b = model.encode_visual(dict(batch, hr=batch["hr"][:, 1:]))
+    for t, a, b in zip(s2, s_a, s_b):
+        assert torch.allclose(t, (a + b) / 2, atol=1e-5)
+    assert (z2 - z_a).abs().max() > 1e-4 and (z2 - z_b).abs().max() > 1e-4
