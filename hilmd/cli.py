@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -213,6 +214,14 @@ class HiLMDCLI(LightningCLI):
         # no --optimizer / --lr_scheduler: they would silently replace HiLMD's configure_optimizers
         # (the paper's AdamW with two learning rates and its cosine schedule)
         kwargs.setdefault("auto_configure_optimizers", False)
+        from hilmd.config_check import ConfigError, check_config_files
+
+        argv = kwargs.get("args")
+        argv = sys.argv[1:] if argv is None else argv if isinstance(argv, (list, tuple)) else []
+        try:
+            check_config_files([str(a) for a in argv])
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
         super().__init__(*args, **kwargs)
 
     # -- parser settings: checkpoints read as data ---------------------------------------------
@@ -268,7 +277,13 @@ class HiLMDCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         global _exported_run_dir
+        from hilmd.config_check import ConfigError, check_config
+
         cfg = self._cfg()
+        try:   # before the run directory, the data module or the model exist
+            check_config(cfg)
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
         run_dir = resolve_run_dir(self.subcommand, cfg.get("run_dir"), cfg.get("ckpt_path"))
         cfg["run_dir"] = str(run_dir)
         os.environ[RUN_DIR_ENV] = _exported_run_dir = str(run_dir)  # DDP children re-launched by Lightning inherit it

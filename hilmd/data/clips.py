@@ -11,7 +11,10 @@ it). A clip is
 * a folder of frame images (sorted by name; the last one is the keyframe), or
 * a DRAMA-layout folder (``frame_<n>.png`` keyframe + ``movie.gif``).
 
-A folder that holds clips (sub-folders or video files) predicts each of them.
+A folder that holds clips (sub-folders or video files) predicts each of them. With
+``--data.on_bad_sample=skip`` a clip that cannot be decoded is left out (each clip is read once at
+set-up to know) and named in ``<run_dir>/skips.json`` (``skipped_files``); the default ``error``
+stops at it, naming it.
 
 The pictures come from ``hilmd.callbacks.PredictionWriter``, which the CLI adds to ``predict``.
 """
@@ -23,7 +26,7 @@ from pathlib import Path
 import cv2
 
 from .datamodule import _ClipDataModule
-from .frames import find_video
+from .frames import FrameError, find_video
 
 VIDEO_EXT = {".mp4", ".avi", ".gif", ".mov", ".mkv", ".webm", ".m4v"}
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp"}
@@ -69,13 +72,25 @@ class ClipFolderDataModule(_ClipDataModule):
 
     def __init__(self, path: str, video_size: int = 224, num_frames: int = 5, hr_size: int = 1000,
                  hr_frame: str = "last", num_hr_frames: int = 1, batch_size: int = 1, num_workers: int = 0,
-                 prompt: str | None = None):
+                 prompt: str | None = None, on_bad_sample: str = "error"):
         super().__init__(video_size, num_frames, hr_size, hr_frame, num_hr_frames, batch_size, num_workers,
-                         "error", prompt=prompt, shuffle=False)
+                         on_bad_sample, prompt=prompt, shuffle=False)
         self.path = path
 
     def load_split(self, split: str, skipped) -> list[dict]:
-        return discover_clips(self.path)
+        clips = discover_clips(self.path)
+        if self.on_bad_sample != "skip":
+            return clips
+        good = []
+        for c in clips:   # read once here, so that no batch is left without a clip
+            try:
+                self.loader.load(c.get("keyframe"), c.get("video"), c["id"], c.get("frames"))
+            except FrameError as e:
+                skipped.add("unreadable_clip", str(e))
+                self.skipped_files.append(c["source"])
+                continue
+            good.append(c)
+        return good
 
     def setup(self, stage: str | None = None) -> None:
         super().setup("predict")

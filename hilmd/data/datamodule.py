@@ -156,9 +156,12 @@ class _ClipDataModule(L.LightningDataModule):
                  prompt: str | None = None, seed: int | None = None, shuffle: bool = True, pin_memory: bool = False,
                  cache_frames: bool = False, eval_batch_size: int | None = None):
         super().__init__()
+        from hilmd.config_check import check_data_settings
+
+        check_data_settings({"batch_size": batch_size, "eval_batch_size": eval_batch_size, "video_size": video_size,
+                             "hr_size": hr_size, "num_frames": num_frames, "num_hr_frames": num_hr_frames,
+                             "num_workers": num_workers}, prefix="")
         self.cache_frames = bool(cache_frames)
-        if eval_batch_size is not None and int(eval_batch_size) < 1:
-            raise ValueError(f"eval_batch_size must be a positive integer or null, got {eval_batch_size!r}")
         # validation / test / predict batches; null: batch_size. Generation is token by token, so a
         # larger eval batch runs it in fewer, better-filled calls (no gradients are kept).
         self.eval_batch_size = int(eval_batch_size) if eval_batch_size is not None else None
@@ -176,6 +179,7 @@ class _ClipDataModule(L.LightningDataModule):
         self.text_processor = None
         self.datasets: dict[str, ClipDataset] = {}
         self.skipped: dict[str, Skipped] = {}
+        self.skipped_files: list[str] = []   # files left out with on_bad_sample: skip, where a module names them
 
     # -- to implement ---------------------------------------------------------------------------
     def load_split(self, split: str, skipped: Skipped) -> list[dict]:
@@ -237,6 +241,8 @@ class _ClipDataModule(L.LightningDataModule):
                   "setup": {s: {"counts": dict(sk.counts), "examples": dict(sk.examples)}
                             for s, sk in self.skipped.items()},
                   "load_time": self.load_time_skips()}
+        if self.skipped_files:
+            record["skipped_files"] = list(self.skipped_files)
         path = Path(trainer.default_root_dir) / "skips.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(record, indent=1, default=str) + "\n")
@@ -328,6 +334,34 @@ def check_files(samples: list[dict], on_bad_sample: str, skipped: Skipped, where
     return out
 
 
+SOURCE_FILE = "source.json"   # in a ROLISP folder built here: which raw file (size, sha256) and build settings
+
+
+def raw_key(ann: Path, build: dict) -> dict:
+    """What a built ROLISP folder depends on: the raw annotation file's size and content hash, and
+    the build settings."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(ann, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return {"raw": ann.name, "size": ann.stat().st_size, "sha256": h.hexdigest(),
+            "build": json.loads(json.dumps(build, default=str))}
+
+
+def built_from_other(out: Path, key: dict) -> str | None:
+    """Why the ROLISP folder ``out`` is stale (built here from another raw file or other build
+    settings), or None: current, or not built here (no ``source.json``: official files, a folder
+    built before the key was recorded), which is used as it is."""
+    try:
+        recorded = json.loads((out / SOURCE_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    differ = [k for k in ("size", "sha256", "build") if recorded.get(k) != key[k]]
+    return ", ".join(f"{k} differs" for k in differ) or None
+
+
 def _check_generated_with(root: Path, cfg) -> None:
     """A synthetic benchmark already in ``root`` must be the one ``cfg`` asks for: reusing a folder
     generated with other settings (say 1,000 clips when 4,000 are asked for) would train on other
@@ -400,18 +434,28 @@ class DramaRolispDataModule(_ClipDataModule):
                     print(f"[DramaRolispDataModule] generated {info['clips']} synthetic clips in {root} "
                           f"({info['seconds']} s, {info['mb']} MB)", file=sys.stderr)
         out = self.rolisp_dir
-        if all((out / f"{s}.json").is_file() for s in SPLITS):
+        key = raw_key(ann, self.build)
+
+        def current() -> bool:
+            return all((out / f"{s}.json").is_file() for s in SPLITS) and not built_from_other(out, key)
+
+        if current():
             return
         with file_lock(out.parent / f".{out.name}.lock"):
-            if all((out / f"{s}.json").is_file() for s in SPLITS):
+            if current():
                 return
+            stale = built_from_other(out, key)
+            if stale:
+                print(f"[DramaRolispDataModule] {out} was built from another {ann.name} "
+                      f"({stale}): rebuilding it", file=sys.stderr)
             tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
             if tmp.exists():
                 shutil.rmtree(tmp)
             build_rolisp(root, tmp, **self.build, log=lambda m: print(m, file=sys.stderr))
-            if out.exists():  # a partial folder (e.g. only some splits): fill in the missing files
+            (tmp / SOURCE_FILE).write_text(json.dumps(key, indent=1) + "\n")
+            if out.exists():  # a partial folder (some splits) or a stale one: replace what was built
                 for p in tmp.iterdir():
-                    if not (out / p.name).exists():
+                    if stale or not (out / p.name).exists() or p.name == SOURCE_FILE:
                         p.replace(out / p.name)
                 shutil.rmtree(tmp)
             else:

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hilmd.data.rolisp import write_rolisp
+from hilmd.jsonio import read_json
 
 INTENTIONS = ("may move straight ahead", "may make a right turn", "may move to the left")
 SUGGESTIONS = ("need to halt", "remain cautious of the identified risk object", "track the vehicle in front",
@@ -143,8 +144,7 @@ def normalize_box(box, width: int, height: int) -> list[float]:
 def load_mapping(defaults: dict, path: str | None, what: str) -> dict:
     m = {_norm(k): v for k, v in defaults.items()}
     if path:
-        with open(path) as f:
-            user = json.load(f)
+        user = read_json(path, f"{what} mapping", DramaFormatError)
         if not isinstance(user, dict) or not all(isinstance(v, str) for v in user.values()):
             raise DramaFormatError(f"{path}: the {what} mapping must be a JSON object {{raw answer: phrase}}")
         m.update({_norm(k): v for k, v in user.items()})
@@ -164,19 +164,14 @@ def build_rolisp(drama_root: str | os.PathLike, out: str | os.PathLike, intentio
 
     root = Path(drama_root)
     src = root / "integrated_output_v2.json"
-    try:
-        with open(src) as f:
-            records = json.load(f)
-    except json.JSONDecodeError as e:
-        raise DramaFormatError(f"{src}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from e
+    records = read_json(src, "raw DRAMA annotation file", DramaFormatError)
     if not isinstance(records, list):
         raise DramaFormatError(f"{src}: expected a JSON list of records, got {type(records).__name__}")
     intentions = load_mapping(DEFAULT_INTENTIONS, intention_map, "intention")
     suggestions = load_mapping(DEFAULT_SUGGESTIONS, suggestion_map, "suggestion")
     para = None
     if paraphrases:
-        with open(paraphrases) as f:
-            para = json.load(f)
+        para = read_json(paraphrases, "paraphrase file", DramaFormatError)
         if not isinstance(para, dict) or not all(isinstance(v, list) and v and all(isinstance(s, str) for s in v)
                                                  for v in para.values()):
             raise DramaFormatError(f"{paraphrases}: paraphrases must be a JSON object {{phrase: [phrasing, ...]}}")

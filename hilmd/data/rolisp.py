@@ -120,13 +120,9 @@ def load_rolisp(path: str | Path, on_bad_sample: str = "error", skipped: Skipped
     if on_bad_sample not in ("error", "skip"):
         raise ValueError(f"on_bad_sample must be 'error' or 'skip', got {on_bad_sample!r}")
     path = str(path)
-    try:
-        with open(path) as f:
-            data = json.load(f)
-    except json.JSONDecodeError as e:
-        raise RolispFormatError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from e
-    except OSError as e:
-        raise RolispFormatError(f"{path}: cannot read the ROLISP file: {e}") from e
+    from hilmd.jsonio import read_json
+
+    data = read_json(path, "ROLISP file", RolispFormatError)
     if not isinstance(data, dict) or not isinstance(data.get("annotations"), list):
         raise RolispFormatError(f"{path}: not a ROLISP file (expected an object with an 'annotations' list)")
     skipped = Skipped() if skipped is None else skipped

@@ -87,18 +87,18 @@ def fill_boxes(text: str, boxes_seq, boxes: list[list[float]], where: str) -> st
 
 
 def load_rd(path: Path, image_root: Path, on_bad_sample: str, skipped: Skipped, answer_field: str) -> list[dict]:
+    from hilmd.jsonio import read_json_lines
+
     samples = []
-    with open(path) as f:
-        lines = f.readlines()
-    for k, line in enumerate(lines):
-        if not line.strip():
-            continue
-        where = f"{path}: line {k + 1}"
+    for n, line in read_json_lines(path, "Shikra-RD file", RolispFormatError):
+        k, where = n - 1, f"{path}: line {n}"
         try:
             try:
                 r = json.loads(line)
             except json.JSONDecodeError as e:
                 raise RolispFormatError(f"{where}: malformed JSON ({e.msg})") from e
+            if not isinstance(r, dict):
+                raise RolispFormatError(f"{where}: expected a JSON object, got {type(r).__name__}")
             missing = [key for key in ("img_path", "boxes", "question", answer_field) if key not in r]
             if missing:
                 raise RolispFormatError(f"{where}: lacks keys {missing}")

@@ -142,10 +142,9 @@ class TrajectoryQADataModule(_ClipDataModule):
 
     def load_split(self, split: str, skipped: Skipped) -> list[dict]:
         path = self.traj_dir / f"{split}.json"
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise RolispFormatError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from e
+        from hilmd.jsonio import read_json
+
+        data = read_json(path, "trajectory QA file", RolispFormatError)
         if not isinstance(data, dict) or not isinstance(data.get("samples"), list):
             raise RolispFormatError(f"{path}: expected an object with a 'samples' list")
         out, seen = [], set()

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from hilmd.evaluation import DEFAULT_SIZE_BINS, METRIC_GROUPS, SpiceConfig, compute_metrics
+from hilmd.evaluation.metrics import match_predictions, normalize_annotations
 
 
 def _load(path: str, key: str):
@@ -57,12 +58,23 @@ def main(argv=None) -> int:
         env = SpiceConfig.from_env()
         spice = SpiceConfig(java=args.spice_java or (env.java if env else ""),
                             corenlp_dir=args.corenlp_dir or (env.corenlp_dir if env else ""))
+    annotations, predictions = _load(args.annotations, "annotations"), _load(args.predictions, "predictions")
+    for path, check in ((args.annotations, lambda: normalize_annotations(annotations)),
+                        (args.predictions, lambda: match_predictions(normalize_annotations(annotations), predictions))):
+        try:   # a bad record is named with its file
+            check()
+        except (ValueError, TypeError) as e:
+            print(f"error: {path}: {e}", file=sys.stderr)
+            return 2
     try:
-        metrics = compute_metrics(_load(args.annotations, "annotations"), _load(args.predictions, "predictions"),
+        metrics = compute_metrics(annotations, predictions,
                                   metrics=args.metrics, size_bins=tuple(args.size_bins), spice=spice,
                                   semantic_model=args.semantic_model, trajectory_steps=args.trajectory_steps)
     except (ValueError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        msg = str(e)   # a record's error is named with its file
+        where = args.predictions if msg.startswith("prediction") else args.annotations \
+            if msg.startswith("annotation") else None
+        print(f"error: {where + ': ' if where else ''}{msg}", file=sys.stderr)
         return 2
     text = json.dumps(metrics, indent=2)
     print(text)

@@ -85,11 +85,18 @@ def normalize_annotations(annotations) -> list[dict]:
     ROLISP file's dicts, or the whole file dict with an ``annotations`` list)."""
     if isinstance(annotations, Mapping) and "annotations" in annotations:
         annotations = annotations["annotations"]
+    if not isinstance(annotations, Sequence) or isinstance(annotations, (str, bytes)):
+        raise ValueError(f"annotations must be a list of objects, got {type(annotations).__name__}")
     out, seen = [], set()
-    for a in annotations:
+    for k, a in enumerate(annotations):
+        if not isinstance(a, Mapping):
+            raise ValueError(f"annotation #{k} is not an object {{id, caption, boxes}}: {a!r}"[:200])
         if "id" not in a:
-            raise ValueError(f"annotation without an 'id': {a!r}"[:200])
-        i = _plain_id(a["id"])
+            raise ValueError(f"annotation #{k} has no 'id': {a!r}"[:200])
+        try:
+            i = _plain_id(a["id"])
+        except ValueError as e:
+            raise ValueError(f"annotation #{k}: {e}") from None
         if i in seen:
             raise ValueError(f"duplicate annotation id {i!r}")
         seen.add(i)
@@ -111,10 +118,17 @@ def match_predictions(anns: list[dict], predictions) -> list[dict | None]:
     A prediction whose id is unknown, or a second prediction for the same id, is an error."""
     known = {a["id"] for a in anns}
     by_id: dict = {}
-    for p in predictions:
+    if not isinstance(predictions, Sequence) or isinstance(predictions, (str, bytes)):
+        raise ValueError(f"predictions must be a list of objects, got {type(predictions).__name__}")
+    for k, p in enumerate(predictions):
+        if not isinstance(p, Mapping):
+            raise ValueError(f"prediction #{k} is not an object {{id, image_id, caption, boxes}}: {p!r}"[:200])
         if "id" not in p:
-            raise ValueError(f"prediction without an 'id': {p!r}"[:200])
-        i = _plain_id(p["id"])
+            raise ValueError(f"prediction #{k} has no 'id': {p!r}"[:200])
+        try:
+            i = _plain_id(p["id"])
+        except ValueError as e:
+            raise ValueError(f"prediction #{k}: {e}") from None
         if i not in known:
             raise ValueError(f"prediction for unknown annotation id {i!r}")
         if i in by_id:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from hilmd.config_check import check_range
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
 
 from .detector import DETECTORS
@@ -47,6 +48,11 @@ class VisionSettings:
     gradient_checkpointing: bool = False        # recompute the frozen ViT blocks in backward (memory for time)
     video: bool | None = None                   # every frame through the ViT; null: iff st_adapter (true alone: Video-LLaMA)
 
+    def __post_init__(self):
+        check_range("vision.num_frames", self.num_frames, 1)
+        check_range("vision.input_size", self.input_size, 1, optional=True)
+        check_range("vision.pool_tokens", self.pool_tokens, 1, optional=True)
+
 
 @dataclass
 class SpatialSettings:
@@ -60,6 +66,10 @@ class SpatialSettings:
     p_adapter_blocks: list[int] | None = None   # explicit block indices (overrides num_p_adapters)
     alpha_gate: bool = True                     # false: "w/o alpha", ungated add
     num_heads: int = 8
+
+    def __post_init__(self):
+        check_range("spatial.num_p_adapters", self.num_p_adapters, 0)
+        check_range("spatial.dim", self.dim, 1)
 
 
 @dataclass
@@ -111,6 +121,10 @@ class LossSettings:
     mode: Literal["joint", "caption_only", "detection_only"] = "joint"
     giou_weight: float = 0.0                    # GIoU term in L_det beside the paper's L1 (0: the paper)
 
+    def __post_init__(self):   # a negative weight trains the detector backwards (gradient ascent)
+        check_range("loss.lambda_det", self.lambda_det, 0)
+        check_range("loss.giou_weight", self.giou_weight, 0)
+
 
 @dataclass
 class OptimSettings:
@@ -122,6 +136,18 @@ class OptimSettings:
     warmup_steps: int = 0
     min_lr_ratio: float = 0.0
     max_steps: int | None = None                # null: trainer.estimated_stepping_batches
+
+    def __post_init__(self):   # a learning rate <= 0 trains backwards or not at all (AdamW checks only its default)
+        check_range("optim.lr_mllm", self.lr_mllm, 0, strict=True)
+        check_range("optim.lr_spatial", self.lr_spatial, 0, strict=True)
+        check_range("optim.weight_decay", self.weight_decay, 0)
+        check_range("optim.warmup_steps", self.warmup_steps, 0)
+        check_range("optim.min_lr_ratio", self.min_lr_ratio, 0)
+        check_range("optim.max_steps", self.max_steps, 1, optional=True)
+        for i, b in enumerate(self.betas):
+            check_range(f"optim.betas[{i}]", b, 0)
+            if b >= 1:
+                raise ValueError(f"optim.betas[{i}] must be < 1, got {b!r}")
 
 
 @dataclass
