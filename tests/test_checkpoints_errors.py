@@ -3,6 +3,8 @@ output folder is left behind, half-written or not."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 from checkpoints_helpers import (
@@ -172,3 +174,65 @@ def test_module_entry_point(files, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "video_qformer" in r.stdout and "audio" in r.stdout
     assert (tmp_path / "v" / "video_qformer" / "hilmd_projection.safetensors").is_file()
+
+
+def test_the_converter_removes_only_what_it_created(files, tmp_path):
+    """A user's own DIR.tmp / DIR.old beside --out DIR are never touched; a --out that is not a
+    converted folder (no conversion.json) is never replaced, even with --force."""
+    out = tmp_path / "out"
+    mine = {tmp_path / "out.tmp": "my notes", tmp_path / "out.old": "my old weights"}
+    for folder, text in mine.items():
+        folder.mkdir()
+        (folder / "keep.txt").write_text(text)
+    _minigpt4(files, out)
+    _minigpt4(files, out, force=True)                       # a converted folder: replaced
+    assert (out / "conversion.json").is_file()
+    for folder, text in mine.items():
+        assert (folder / "keep.txt").read_text() == text
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["out", "out.tmp", "out.old", *[p.name for p in files.values()]])   # no temporary folder left
+    plain = tmp_path / "plain"
+    plain.write_text("a user's file")
+    own = tmp_path / "own"
+    own.mkdir()
+    (own / "data.txt").write_text("a user's folder")
+    for target in (plain, own):
+        with pytest.raises(CheckpointError, match=rf"{target} exists and is not a converted folder "
+                                                  r"\(no conversion.json\): it is never replaced, even with --force"):
+            _minigpt4(files, target, force=True)
+    assert plain.read_text() == "a user's file" and (own / "data.txt").read_text() == "a user's folder"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["out", "out.tmp", "out.old", "plain", "own", *[p.name for p in files.values()]])
+
+
+def test_a_refused_pickle_names_the_global_and_never_suggests_weights_only_false(files, tmp_path):
+    import os
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, ("true",))
+
+    ckpt = minigpt4_checkpoint()
+    ckpt["extra"] = Payload()
+    torch.save(ckpt, files["minigpt4"])
+    with pytest.raises(CheckpointError) as e:
+        _minigpt4(files, tmp_path / "out")
+    msg = str(e.value)
+    assert "pretrained_minigpt4.pth: refused: its pickle names the Python global posix.system" in msg
+    assert "weights_only=False" not in msg and "False" not in msg
+    _nothing_written(tmp_path / "out")
+
+
+def test_the_releases_rotary_buffers_are_ignored_by_design(files, tmp_path, capsys):
+    ckpt = minigpt4_checkpoint()
+    for i in range(2):
+        ckpt["model"][f"llama_model.model.layers.{i}.self_attn.rotary_emb.inv_freq"] = torch.ones(4)
+    torch.save(ckpt, files["minigpt4"])
+    out = convert("minigpt4", tmp_path / "out", eva_vit=files["eva"], qformer=files["stage1"],
+                  minigpt4=files["minigpt4"], **ARCH)
+    printed = capsys.readouterr().out
+    record = json.loads((out / "conversion.json").read_text())
+    assert record["counts"]["groups"]["buffers"]["ignored"] == {
+        "rotary position buffer (inv_freq), recomputed from the config by the LLM": 2}
+    assert "unrecognised" not in record["counts"]["groups"] and not record["unrecognised"]
+    assert "ignored by design" in printed and "rotary position buffer" in printed

@@ -4,8 +4,10 @@ transformers module from a name map, and writing the output folder atomically.
 A conversion is planned first and written second. The plan (``Plan``) holds, per output part, the
 transformers class, its config and the state dict it gets (every output tensor with the source
 file and key it came from); planning works on meta tensors as well, so the paper-size shape map can
-be checked without any weights. ``write_plan`` saves the parts into ``DIR.tmp`` and renames it to
-``DIR`` at the end, so a failed or killed conversion leaves no half-written ``DIR``.
+be checked without any weights. ``write_plan`` saves the parts into a folder of its own beside
+``DIR`` (``.DIR.convert-<random>``) and renames it to ``DIR`` at the end, so a failed or killed
+conversion leaves no half-written ``DIR``; it removes only what it created. An existing ``DIR`` is
+replaced (``--force``) only when it is a converted folder (it holds ``conversion.json``).
 """
 
 from __future__ import annotations
@@ -58,10 +60,7 @@ def read_torch(path: str | Path, role: str) -> Source:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except Exception as e:  # noqa: BLE001 - every failure becomes one clear message naming the file
-        raise CheckpointError(
-            f"{role} {path}: not a readable PyTorch checkpoint (truncated, corrupt, or holding objects "
-            f"that weights_only=True refuses): {type(e).__name__}: {str(e).splitlines()[0][:300]}"
-        ) from e
+        raise CheckpointError(f"{role} {path}: {load_refusal(e)}") from None
     if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
         obj = obj["model"]
     if not isinstance(obj, dict):
@@ -70,6 +69,21 @@ def read_torch(path: str | Path, role: str) -> Source:
     if not state:
         raise CheckpointError(f"{role} {path}: holds no tensors (top-level keys {sorted(map(str, obj))[:6]})")
     return Source(role, path, state)
+
+
+def load_refusal(e: BaseException) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in one line: the Python global a pickle
+    names (which nothing here will import or run), or the reader's error. torch's advice to load with
+    ``weights_only=False`` -- which would run the file's code -- is never passed on."""
+    text = str(e)
+    m = re.search(r"GLOBAL ([\w.]+)", text)
+    if m:
+        return (f"refused: its pickle names the Python global {m.group(1)}, which is neither a tensor nor a plain "
+                f"container (nothing in the file was run). Use the release's original file")
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and "weights_only" not in ln
+             and "arbitrary code" not in ln]
+    detail = lines[0][:300] if lines else type(e).__name__
+    return f"not a readable PyTorch checkpoint (truncated or corrupt): {type(e).__name__}: {detail}"
 
 
 def file_record(path: Path) -> dict:
@@ -264,11 +278,18 @@ def build_state(group: str, expected: dict[str, torch.Size], rule_for: Callable[
     return state
 
 
+# Buffers a release saves beside its weights that no model loads: recomputed from the config.
+KNOWN_BUFFERS = [
+    ("buffers", r"(?:.*\.)?rotary_emb\.inv_freq$",
+     "rotary position buffer (inv_freq), recomputed from the config by the LLM"),
+]
+
+
 def classify_leftovers(names: Namespace, used: set[str], reasons: list[tuple[str, str, str]],
                        report: Report) -> list[str]:
     """Every source tensor no part used: ignored by design (first matching ``(group, regex, reason)``)
     or unrecognised (returned, and counted under the ``unrecognised`` group)."""
-    compiled = [(g, re.compile(p), r) for g, p, r in reasons]
+    compiled = [(g, re.compile(p), r) for g, p, r in [*reasons, *KNOWN_BUFFERS]]
     unknown = []
     for key in names:
         if key in used:
@@ -340,18 +361,30 @@ def _input_record(path: Path, hash_inputs: bool) -> dict:
     return {"path": str(path.resolve()), "files": [file_record(f) | {"path": str(f.relative_to(path))} for f in files]}
 
 
+def _replaceable(final: Path, force: bool) -> None:
+    """``final`` may be written: absent, or (with ``force``) a folder an earlier conversion wrote."""
+    if not final.exists() and not final.is_symlink():
+        return
+    if not force:
+        raise CheckpointError(f"{final} exists; pass --force to replace it")
+    if not final.is_dir() or final.is_symlink() or not (final / "conversion.json").is_file():
+        raise CheckpointError(
+            f"{final} exists and is not a converted folder (no conversion.json): it is never replaced, "
+            f"even with --force; choose another --out or remove it yourself")
+
+
 def write_plan(plan: Plan, out: str | Path, force: bool = False, dtype: torch.dtype | None = None,
                hash_inputs: bool = True) -> Path:
-    """Write every part into ``OUT.tmp``, then rename it to ``OUT`` (an existing ``OUT`` only with force)."""
+    """Write every part into a new folder of its own beside ``OUT``, then rename it to ``OUT`` (an
+    existing ``OUT`` only with force, and only a converted folder). Removes nothing it did not create."""
+    import tempfile
+
     import yaml
 
     final = Path(out).resolve()
-    if final.exists() and not force:
-        raise CheckpointError(f"{final} exists; pass --force to replace it")
-    tmp = final.with_name(final.name + ".tmp")
-    if tmp.exists():
-        shutil.rmtree(tmp)  # left by a killed earlier conversion into the same DIR
-    tmp.mkdir(parents=True)
+    _replaceable(final, force)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.convert-", dir=final.parent))
     try:
         for part in plan.parts:
             save_part(part, tmp, dtype)
@@ -371,15 +404,19 @@ def write_plan(plan: Plan, out: str | Path, force: bool = False, dtype: torch.dt
             **plan.meta,
         }
         (tmp / "conversion.json").write_text(json.dumps(record, indent=2) + "\n")
+        _replaceable(final, force)   # again: something may have appeared there while the parts were written
+        if final.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=final.parent)) / final.name
+            final.rename(old)
+            try:
+                tmp.rename(final)
+            except BaseException:
+                old.rename(final)   # the earlier conversion back in its place
+                raise
+            shutil.rmtree(old.parent)
+        else:
+            tmp.rename(final)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)   # ours alone (a fresh name): nothing of the user's
         raise
-    if final.exists():
-        old = final.with_name(final.name + ".old")
-        shutil.rmtree(old, ignore_errors=True)
-        final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old)
-    else:
-        tmp.rename(final)
     return final
