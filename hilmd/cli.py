@@ -321,6 +321,9 @@ class HiLMDCLI(LightningCLI):
         if trainer_cfg.get("logger") in (None, True):
             kwargs.setdefault("logger", self._loggers())
         trainer = super().instantiate_trainer(**kwargs)
+        from hilmd.rundir import use_atomic_checkpoints
+
+        use_atomic_checkpoints(trainer)   # checkpoints: temporary file beside the target, fsync, rename
         trainer.callbacks.extend(self._extra_callbacks())
         if self.subcommand == "fit":
             _add_periodic_checkpoint(trainer, int(self._cfg().get("checkpoint_every") or 0))
