@@ -91,6 +91,39 @@ def holds_run(path: Path) -> bool:
     return any((path / name).exists() for name in RUN_FILES)
 
 
+def run_started(path: Path) -> bool:
+    """Whether the run in ``path`` got past its start-up: a checkpoint, a logged row, or metrics.
+    A directory a start-up failure left (config.yaml and run_info.json, nothing trained) has none."""
+    ckpts = path / "checkpoints"
+    if ckpts.is_dir() and any(p.is_file() for p in ckpts.iterdir()):
+        return True
+    if any((path / f"{s}_metrics.json").exists() for s in ("val", "test")):
+        return True
+    metrics = path / "csv" / "metrics.csv"
+    if metrics.is_file():
+        with open(metrics) as f:
+            return sum(1 for line in f if line.strip()) > 1   # a header and a row
+    return False
+
+
+def _recorded_run_dir(run: Path) -> Path | None:
+    """The ``run_dir`` a run's own ``config.yaml`` recorded (where it was when it ran), if any."""
+    import yaml
+
+    try:
+        recorded = yaml.safe_load((run / "config.yaml").read_text()).get("run_dir")
+    except (OSError, ValueError, AttributeError, yaml.YAMLError):
+        return None
+    return Path(recorded).resolve() if recorded else None
+
+
+def _checkpoint_run(ckpt: Path | None) -> Path | None:
+    """The run directory a checkpoint sits in (``<run>/checkpoints/<name>.ckpt``), if it is one."""
+    if ckpt is None or ckpt.parent.name != "checkpoints" or not holds_run(ckpt.parent.parent):
+        return None
+    return ckpt.parent.parent
+
+
 def resolve_run_dir(stage: str | None, given: str | None, ckpt_path: str | None = None) -> Path:
     """This run's own directory; never one that another run wrote.
 
@@ -106,17 +139,32 @@ def resolve_run_dir(stage: str | None, given: str | None, ckpt_path: str | None 
     if _is_child_rank() and os.environ.get(RUN_DIR_ENV):
         return Path(os.environ[RUN_DIR_ENV]).resolve()
     run_dir = Path(given).resolve() if given else default_run_dir().resolve()
-    if not holds_run(run_dir):
+    ckpt = Path(ckpt_path).resolve() if ckpt_path and ckpt_path not in ("last", "best", "hpc") else None
+    if stage in (None, "fit") and ckpt is not None:
+        home = _checkpoint_run(ckpt)
+        if home is not None and home != run_dir and _recorded_run_dir(home) == run_dir:
+            # a run that was moved (or copied): its config names where it was; resume where it is now
+            warnings.warn(f"resuming the run in {home} (the directory of --ckpt_path {ckpt}), not in {run_dir} "
+                          f"(its config's run_dir, where it was before it moved)", stacklevel=2)
+            return home
+    if not holds_run(run_dir) or _is_child_rank():   # (rank 0 checked it; its config.yaml may be there)
         return run_dir
     found = ", ".join(n for n in RUN_FILES if (run_dir / n).exists())
     if stage in (None, "fit"):
-        ckpt = Path(ckpt_path).resolve() if ckpt_path and ckpt_path not in ("last", "best", "hpc") else None
         if ckpt_path == "last" or (ckpt is not None and ckpt.is_relative_to(run_dir)):
             return run_dir   # resuming this run into its own directory
+        from hilmd.rundir import RunLock
+
+        if not run_started(run_dir) and not RunLock(run_dir).busy():
+            # a start-up failure's leftovers (nothing trained, no live process): the corrected rerun goes there
+            warnings.warn(f"--run_dir {run_dir}: the run there stopped before its first step; this run "
+                          f"replaces its {found}", stacklevel=2)
+            return run_dir
         raise SystemExit(
             f"error: --run_dir {run_dir} already holds another run ({found}); a run never overwrites "
             f"another. Pass a new --run_dir (or --run_dir=null for a fresh results/runs/<time>-<pid>), "
-            f"or resume that run with fit --ckpt_path {run_dir}/checkpoints/<checkpoint>.ckpt")
+            f"or resume that run with fit --ckpt_path {run_dir}/checkpoints/<checkpoint>.ckpt"
+            + (f" (--ckpt_path {ckpt} is in another run's directory, {ckpt.parent.parent})" if ckpt else ""))
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     sub = run_dir / f"{stage}-{stamp}-{os.getpid()}"
     n = 1
@@ -222,7 +270,12 @@ class HiLMDCLI(LightningCLI):
             check_config_files([str(a) for a in argv])
         except ConfigError as e:
             raise SystemExit(f"error: {e}") from None
-        super().__init__(*args, **kwargs)
+        self._run_lock = None
+        try:
+            super().__init__(*args, **kwargs)
+        finally:   # the run (a subcommand) ran inside; its directory is free again
+            if self._run_lock is not None:
+                self._run_lock.release()
 
     # -- parser settings: checkpoints read as data ---------------------------------------------
     def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
@@ -289,6 +342,10 @@ class HiLMDCLI(LightningCLI):
         os.environ[RUN_DIR_ENV] = _exported_run_dir = str(run_dir)  # DDP children re-launched by Lightning inherit it
         cfg["trainer"]["default_root_dir"] = str(run_dir)
         self.run_dir = run_dir
+        if self.subcommand is not None and not _is_child_rank():
+            from hilmd.rundir import RunLock
+
+            self._run_lock = RunLock(run_dir).acquire()   # one run per directory, held for the run's life
 
     def _loggers(self) -> list:
         cfg = self._cfg()

@@ -111,6 +111,19 @@ class RunLock:
             os.ftruncate(fd, 0)
         os.close(fd)   # closing the descriptor releases the lock
 
+    def busy(self) -> bool:
+        """Whether another live process holds the lock (without taking it)."""
+        if not self.path.exists():
+            return False
+        fd = os.open(self.path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        finally:
+            os.close(fd)   # (releases the probe's own lock)
+        return False
+
     @property
     def held(self) -> bool:
         return self._fd is not None

@@ -108,3 +108,85 @@ def test_the_lightning_config_is_not_saved_as_wandbs_config_yaml(tmp_path, monke
     assert (files[0] / "run_info.json").is_file()
     if (files[0] / "config.yaml").exists():   # W&B's own: run.config, never ours
         assert "model" not in (yaml.safe_load((files[0] / "config.yaml").read_text()) or {})
+
+
+def _base(tmp_path, monkeypatch) -> Path:
+    monkeypatch.syspath_prepend(str(HERE))
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump(TOY))
+    return base
+
+
+def test_a_second_process_on_a_run_dir_in_use_is_refused_naming_the_holder(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom hilmd.rundir import RunLock\nRunLock(sys.argv[1]).acquire()\n"
+         "print('held', flush=True)\ntime.sleep(60)", str(run)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(SystemExit, match=rf"--run_dir {run} is in use by a running process \(pid {holder.pid},"):
+            build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled"])
+        assert not (run / "config.yaml").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder is gone (killed): its lock went with it, the directory is free
+    build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled"])
+    assert (run / "checkpoints" / "final.ckpt").is_file()
+
+
+def test_the_lock_is_held_for_the_run_s_life_and_released_after(tmp_path, monkeypatch):
+    from hilmd import cli as cli_module
+    from hilmd.rundir import RunLock
+
+    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    seen = []
+    real = cli_module.FinalCheckpoint.on_train_end
+    monkeypatch.setattr(cli_module.FinalCheckpoint, "on_train_end",
+                        lambda self, t, m: (seen.append(RunLock(t.default_root_dir).busy()), real(self, t, m)))
+    build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled"])
+    test = build_cli(["test", "--config", str(run / "config.yaml"), f"--ckpt_path={run / 'checkpoints/final.ckpt'}",
+                      "--wandb.mode=disabled"])
+    assert seen == [True]
+    assert not RunLock(run).busy() and not RunLock(test.trainer.default_root_dir).busy()
+    assert (Path(test.trainer.default_root_dir) / ".run.lock").is_file()   # the test sub-directory had its own
+
+
+def test_a_start_up_failure_does_not_block_the_corrected_rerun(tmp_path, monkeypatch):
+    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    with pytest.raises(ValueError, match="Invalid learning rate"):   # fails after config.yaml, before step 1
+        build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled",
+                   "--model.init_args.lr=-1"])
+    assert (run / "config.yaml").is_file() and not (run / "checkpoints").exists()
+    with pytest.warns(UserWarning, match="stopped before its first step"):
+        build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled"])
+    assert (run / "checkpoints" / "final.ckpt").is_file()
+    assert yaml.safe_load((run / "config.yaml").read_text())["model"]["init_args"]["lr"] == 0.1
+    with pytest.raises(SystemExit, match="already holds another run"):   # a run that trained stays protected
+        build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled"])
+
+
+def test_resuming_a_moved_run_writes_where_its_checkpoint_is(tmp_path, monkeypatch):
+    import shutil
+
+    import torch
+
+    base, old = _base(tmp_path, monkeypatch), tmp_path / "old" / "run"
+    build_cli(["fit", "--config", str(base), f"--run_dir={old}", "--wandb.mode=disabled"])
+    new = tmp_path / "moved"
+    shutil.move(str(old), str(new))
+    ckpt = new / "checkpoints" / "final.ckpt"
+    with pytest.warns(UserWarning, match=rf"resuming the run in {new} .*not in {old}"):
+        build_cli(["fit", "--config", str(new / "config.yaml"), f"--ckpt_path={ckpt}", "--trainer.max_steps=5",
+                   "--wandb.mode=disabled"])
+    assert not old.exists()
+    assert torch.load(new / "checkpoints" / "final.ckpt", weights_only=True)["global_step"] == 5
+    # the checkpoint of one run resumed into another run's directory: refused, naming both
+    other = tmp_path / "other"
+    build_cli(["fit", "--config", str(base), f"--run_dir={other}", "--wandb.mode=disabled"])
+    with pytest.raises(SystemExit, match=rf"{other} already holds another run.*--ckpt_path {ckpt} is in another "
+                                         rf"run's directory, {new}"):
+        build_cli(["fit", "--config", str(other / "config.yaml"), f"--ckpt_path={ckpt}", "--wandb.mode=disabled"])
