@@ -341,6 +341,12 @@ class HiLMDCLI(LightningCLI):
         cfg["run_dir"] = str(run_dir)
         os.environ[RUN_DIR_ENV] = _exported_run_dir = str(run_dir)  # DDP children re-launched by Lightning inherit it
         cfg["trainer"]["default_root_dir"] = str(run_dir)
+        from hilmd.scaleout import resolve_num_nodes
+
+        try:   # beyond one node: the count srun / torchrun --nnodes started
+            cfg["trainer"]["num_nodes"] = resolve_num_nodes(cfg["trainer"].get("num_nodes"))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
         self.run_dir = run_dir
         if self.subcommand is not None and not _is_child_rank():
             from hilmd.rundir import RunLock

@@ -7,6 +7,10 @@
       accumulate = global_batch / (per_device_batch * world_size)
 
   and it is an error (raised before any step runs) when that is not a whole number.
+* ``launcher_num_nodes``: the number of nodes the launcher started (SLURM's ``srun``, or
+  ``torchrun --nnodes``), read through Lightning's cluster environments; the CLI sets
+  ``trainer.num_nodes`` from it, so one trainer config (``configs/trainer/ddp.yaml``) serves 1 or N
+  nodes, and ``GlobalBatch`` counts them (``trainer.world_size`` = devices x nodes).
 * ``HiLMDDDPStrategy``: DDP with ``find_unused_parameters=False``. Frozen modules are outside the
   gradient sync because their parameters have ``requires_grad=False`` (HiLMD declares them in one
   place); DDP only registers buckets for parameters that require grad. ``check_frozen_outside_sync``
@@ -54,6 +58,39 @@ def accumulation_steps(global_batch: int, per_device_batch: int, world_size: int
             f"(x trainer.num_nodes) so that their product divides {global_batch}"
         )
     return global_batch // per_step
+
+
+def launcher_num_nodes(env: dict | None = None) -> int | None:
+    """Nodes of this launch as its launcher tells them, or None outside one: SLURM (a batch job's
+    ``srun``: ``SLURM_NNODES``) or torchrun (``GROUP_WORLD_SIZE``, else ``WORLD_SIZE / LOCAL_WORLD_SIZE``)."""
+    import os
+    from unittest import mock
+
+    from lightning.fabric.plugins.environments import SLURMEnvironment, TorchElasticEnvironment
+
+    env = dict(os.environ if env is None else env)
+    with mock.patch.dict(os.environ, env, clear=True):
+        if TorchElasticEnvironment.detect():
+            if env.get("GROUP_WORLD_SIZE"):
+                return int(env["GROUP_WORLD_SIZE"])
+            local = int(env.get("LOCAL_WORLD_SIZE") or 1)
+            return max(1, int(env["WORLD_SIZE"]) // local)
+        if SLURMEnvironment.detect() and env.get("SLURM_NNODES"):
+            return int(env["SLURM_NNODES"])
+    return None
+
+
+def resolve_num_nodes(configured, env: dict | None = None) -> int:
+    """``trainer.num_nodes``: the launcher's count when the config leaves it at 1 (or null); a config
+    that names another count than the launcher's is an error naming both."""
+    launched = launcher_num_nodes(env)
+    configured = 1 if configured in (None, "None") else int(configured)
+    if launched is None or launched == configured:
+        return configured
+    if configured == 1:
+        return launched
+    raise ValueError(f"trainer.num_nodes={configured} but the launcher started {launched} nodes; "
+                     f"leave trainer.num_nodes out (it follows the launcher)")
 
 
 def _train_batch_size(trainer: pl.Trainer) -> int:

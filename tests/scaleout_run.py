@@ -1,11 +1,13 @@
 """Trains the tiny HiLM-D for a few steps (CPU) and writes what the scale-out tests compare.
 
     python tests/scaleout_run.py --out DIR --devices N --global-batch G --batch-size B --max-steps S
-        [--ckpt-every K] [--die-after-step D] [--resume CKPT] [--mirror-ranks R]
+        [--ckpt-every K] [--die-after-step D] [--resume CKPT] [--mirror-ranks R] [--num-nodes auto]
 
 Run as a script (not imported by pytest) so that Lightning's DDP launcher can start rank 1 by
-re-running this same command line. Writes ``DIR/rank<r>_losses.json`` (per micro-batch: global
-step, batch index, loss) and, on rank 0 at the end, ``DIR/final.pt`` (the trainable weights).
+re-running this same command line (or under ``torchrun``: ``--num-nodes auto`` takes the node count
+from the launcher, as the CLI does). Writes ``DIR/rank<r>_losses.json`` (per micro-batch: global
+step, batch index, loss) and, on rank 0, ``DIR/first_grad.pt`` (the gradients of the first optimizer
+step, after the all-reduce) and at the end ``DIR/final.pt`` (the trainable weights).
 """
 
 from __future__ import annotations
@@ -92,10 +94,23 @@ class Record(Callback):
             os._exit(3)  # a hard kill: no teardown, no final checkpoint
 
 
+class FirstGradient(Callback):
+    """Rank 0's gradients at the first optimizer step (all-reduced under DDP, accumulated otherwise)."""
+
+    def __init__(self, out: Path):
+        self.out = out
+
+    def on_before_optimizer_step(self, trainer, pl_module, optimizer):
+        if trainer.global_step == 0 and trainer.global_rank == 0:
+            torch.save({n: p.grad.detach().clone() for n, p in pl_module.named_parameters() if p.grad is not None},
+                       self.out / "first_grad.pt")
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--devices", type=int, default=1)
+    p.add_argument("--num-nodes", default="1", help="a number, or auto: the launcher's (torchrun --nnodes, srun)")
     p.add_argument("--global-batch", type=int, default=4)
     p.add_argument("--batch-size", type=int, default=2)
     p.add_argument("--samples", type=int, default=8)
@@ -137,7 +152,11 @@ def main():
     loader = DataLoader(
         data, batch_size=a.batch_size, sampler=sampler, collate_fn=Collate(model.text_processor)
     )
-    callbacks = [GlobalBatch(a.global_batch), ResumableSampling(sampler), Record(a.out, a.die_after_step)]
+    callbacks = [GlobalBatch(a.global_batch), ResumableSampling(sampler), Record(a.out, a.die_after_step),
+                 FirstGradient(a.out)]
+    from hilmd.scaleout import resolve_num_nodes
+
+    nodes = resolve_num_nodes(1) if a.num_nodes == "auto" else int(a.num_nodes)
     if a.ckpt_every:
         callbacks.append(
             ModelCheckpoint(
@@ -151,7 +170,8 @@ def main():
     trainer = pl.Trainer(
         accelerator="cpu",
         devices=a.devices,
-        strategy=HiLMDDDPStrategy() if a.devices > 1 else "auto",
+        num_nodes=nodes,
+        strategy=HiLMDDDPStrategy() if a.devices * nodes > 1 else "auto",
         use_distributed_sampler=False,
         max_steps=a.max_steps,
         max_epochs=-1,
@@ -169,7 +189,8 @@ def main():
     if trainer.global_rank == 0:
         torch.save({k: v.detach().clone() for k, v in model.state_dict().items()}, a.out / "final.pt")
         (a.out / "accumulate.json").write_text(
-            json.dumps({"accumulate": trainer.accumulate_grad_batches, "world_size": trainer.world_size})
+            json.dumps({"accumulate": trainer.accumulate_grad_batches, "world_size": trainer.world_size}
+                       | ({"num_nodes": trainer.num_nodes} if nodes > 1 else {}))
         )
 
 

@@ -150,3 +150,67 @@ def test_ddp_evaluation_equals_one_process(tmp_path):
         for r in ranks:      # the same number on both ranks, from the synced metric / the broadcast
             assert r["logged"][f"val/{key}"] == pytest.approx(single[f"val/{key}"], rel=1e-5, abs=1e-5), key
             assert r["logged"][f"val/{key}"] == pytest.approx(m2[key], rel=1e-5, abs=1e-5), key
+
+
+def test_the_launcher_sets_the_number_of_nodes():
+    from hilmd.scaleout import launcher_num_nodes, resolve_num_nodes
+
+    torchrun = {"WORLD_SIZE": "16", "LOCAL_WORLD_SIZE": "8", "GROUP_WORLD_SIZE": "2", "RANK": "9", "LOCAL_RANK": "1",
+                "GROUP_RANK": "1", "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": "29500", "TORCHELASTIC_RUN_ID": "x"}
+    slurm = {"SLURM_NTASKS": "24", "SLURM_NNODES": "3", "SLURM_JOB_NAME": "train", "SLURM_NODELIST": "n[1-3]",
+             "SLURM_PROCID": "0", "SLURM_LOCALID": "0", "SLURM_NODEID": "0"}
+    assert launcher_num_nodes(torchrun) == 2
+    assert launcher_num_nodes({k: v for k, v in torchrun.items() if k != "GROUP_WORLD_SIZE"}) == 2
+    assert launcher_num_nodes(slurm) == 3
+    assert launcher_num_nodes({}) is None
+    assert resolve_num_nodes(1, slurm) == 3 and resolve_num_nodes(None, torchrun) == 2 and resolve_num_nodes(1, {}) == 1
+    with pytest.raises(ValueError, match="trainer.num_nodes=4 but the launcher started 3 nodes"):
+        resolve_num_nodes(4, slurm)
+    import yaml
+
+    ddp = yaml.safe_load((Path(__file__).parents[1] / "configs" / "trainer" / "ddp.yaml").read_text())
+    assert "num_nodes" not in ddp    # it follows the launcher
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_nodes_on_localhost_equal_one_process(tmp_path):
+    """Two torchrun agents (--nnodes 2 --nproc-per-node 1, c10d rendezvous on 127.0.0.1, gloo, CPU) ==
+    one process with the same global batch 4: the same first gradient, the same loss at each step;
+    GlobalBatch counts the nodes (accumulation 1 on 2 nodes x batch 2, 2 in one process)."""
+    import os
+
+    one, two = tmp_path / "one", tmp_path / "two"
+    common = ["--global-batch", "4", "--batch-size", "2", "--samples", "8", "--max-steps", "2"]
+    endpoint = f"127.0.0.1:{_free_port()}"
+    env = dict(os.environ, GLOO_SOCKET_IFNAME="lo", TP_SOCKET_IFNAME="lo")
+    nodes = [subprocess.Popen(
+        [sys.executable, "-m", "torch.distributed.run", "--nnodes", "2", "--nproc-per-node", "1",
+         "--rdzv-backend", "c10d", "--rdzv-endpoint", endpoint, "--local-addr", "127.0.0.1",
+         str(RUNNER), "--out", str(two), "--num-nodes", "auto", *common],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) for _ in range(2)]
+    single = launch(one, "--devices", "1", "--mirror-ranks", "2", *common)
+    try:
+        for p in [*nodes, single]:
+            finish(p)
+    finally:
+        for p in nodes:
+            if p.poll() is None:
+                p.kill()
+    assert json.loads((two / "accumulate.json").read_text()) == {"accumulate": 1, "world_size": 2, "num_nodes": 2}
+    assert json.loads((one / "accumulate.json").read_text()) == {"accumulate": 2, "world_size": 1}
+    g1, g2 = (torch.load(d / "first_grad.pt", weights_only=True) for d in (one, two))
+    assert sorted(g1) == sorted(g2) and len(g1) > 10
+    for k in g1:
+        assert torch.allclose(g1[k], g2[k], rtol=1e-4, atol=1e-6), k
+    l1, l2 = step_losses(one), step_losses(two)
+    assert list(l1) == list(l2) == [0, 1]
+    assert l1[0] == pytest.approx(l2[0], rel=1e-5, abs=1e-6)
+    assert l1[1] == pytest.approx(l2[1], rel=1e-4, abs=1e-6)

@@ -182,8 +182,12 @@ def test_nan_and_failing_trials_are_recorded_failed_and_the_study_goes_on(tmp_pa
         assert (out / name).stat().st_size > 1000, name
 
 
-def test_two_worker_processes_share_one_journal_study(tmp_path, fake_module):
+@pytest.mark.parametrize("kind", ["journal", "rdb"])
+def test_two_worker_processes_share_one_journal_study(tmp_path, fake_module, kind):
+    """The README's command for N workers (one --storage URL for all), with 2 local workers: a journal
+    file, or an RDB URL (SQLite here; postgresql:// across machines)."""
     journal = tmp_path / "study.journal"
+    url = f"journal:{journal}" if kind == "journal" else f"sqlite:///{tmp_path / 'study.db'}"
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)]),
@@ -201,7 +205,7 @@ def test_two_worker_processes_share_one_journal_study(tmp_path, fake_module):
         "--n-trials",
         "8",   # the study's total, shared by the two workers
         "--storage",
-        f"journal:{journal}",
+        url,
         "--study-name",
         "shared",
         "--out",
@@ -216,7 +220,7 @@ def test_two_worker_processes_share_one_journal_study(tmp_path, fake_module):
     outs = [w.communicate(timeout=120) for w in workers]
     assert all(w.returncode == 0 for w in workers), outs
     study = optuna.load_study(
-        study_name="shared", storage=make_storage(f"journal:{journal}", tmp_path, "shared")
+        study_name="shared", storage=make_storage(url, tmp_path, "shared")
     )
     trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
     # 8 wanted in all; a worker may start one more while the other finishes the 8th

@@ -1,6 +1,6 @@
 # The trainer group on its own: `--trainer configs/trainer/ddp.yaml` on the command line, or
 # `trainer: ../trainer/ddp.yaml` in a scale overlay (configs/scale/paper.yaml composes ddp.yaml).
-# 8 GPUs, one node, DDP (the paper: 8 x V100, global batch 64). Compose after the model and data
+# 8 GPUs per node, DDP (the paper: 8 x V100 on one node, global batch 64). Compose after the model and data
 # configs: --config configs/hilmd.yaml --config configs/data/drama.yaml --trainer configs/trainer/ddp.yaml
 # * bf16-mixed: frozen weights may be loaded in bf16/fp16 (model.init_args.llm.dtype), the
 #   trainable ones stay fp32 with fp32 AdamW states. (V100s have no bf16: use 16-mixed there.)
@@ -14,8 +14,9 @@
 # over the 11,872 training clips; the cosine schedule spans them (docs/paper_scale.md says why).
 max_epochs: 10
 accelerator: gpu
-devices: 8
-num_nodes: 1
+devices: 8                          # per node; under torchrun = --nproc-per-node, under srun = --ntasks-per-node
+# num_nodes: not set here -- the CLI takes it from the launcher (srun's SLURM_NNODES, torchrun --nnodes;
+# hilmd.scaleout.launcher_num_nodes), 1 without one; GlobalBatch's accumulation counts the nodes
 precision: bf16-mixed
 accumulate_grad_batches: 1
 sync_batchnorm: false               # the HRS encoder's BatchNorm sees the per-GPU batch

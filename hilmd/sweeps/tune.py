@@ -119,7 +119,6 @@ def make_storage(url: str | None, out: Path, study_name: str, heartbeat: int | N
 
     RDB storages get Optuna's heartbeat (``heartbeat`` seconds, grace 2x): a trial whose worker
     stopped beating is failed by the next worker and retried once (``retry_dead_trial``)."""
-    import optuna
 
     if not url:
         out.mkdir(parents=True, exist_ok=True)
@@ -133,11 +132,30 @@ def make_storage(url: str | None, out: Path, study_name: str, heartbeat: int | N
         return JournalStorage(JournalFileBackend(str(path)))
     beat = {"heartbeat_interval": heartbeat, "grace_period": 2 * heartbeat,
             "heartbeat_stale_trial_callback": retry_dead_trial} if heartbeat else {}
+    kwargs = {}
     if url.startswith("sqlite:///"):
         Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
         # several processes on one SQLite file: wait for the lock instead of failing at once
-        return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}}, **beat)
-    return optuna.storages.RDBStorage(url, **beat)
+        kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}
+    return _rdb_storage(url, {**kwargs, **beat})
+
+
+def _rdb_storage(url: str, kwargs: dict, tries: int = 5):
+    """``RDBStorage(url)``; N workers started at once on a fresh database race to create its tables
+    (seen with SQLite: ``UNIQUE constraint failed: alembic_version.version_num``): the losers retry,
+    and find the tables made."""
+    import time
+
+    import optuna
+    from sqlalchemy.exc import IntegrityError, OperationalError
+
+    for k in range(tries):
+        try:
+            return optuna.storages.RDBStorage(url, **kwargs)
+        except (IntegrityError, OperationalError):
+            if k == tries - 1:
+                raise
+            time.sleep(0.2 * (k + 1))
 
 
 # ----------------------------------------------------------------------------------------------
