@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -90,6 +91,39 @@ def holds_run(path: Path) -> bool:
     return any((path / name).exists() for name in RUN_FILES)
 
 
+def run_started(path: Path) -> bool:
+    """Whether the run in ``path`` got past its start-up: a checkpoint, a logged row, or metrics.
+    A directory a start-up failure left (config.yaml and run_info.json, nothing trained) has none."""
+    ckpts = path / "checkpoints"
+    if ckpts.is_dir() and any(p.is_file() for p in ckpts.iterdir()):
+        return True
+    if any((path / f"{s}_metrics.json").exists() for s in ("val", "test")):
+        return True
+    metrics = path / "csv" / "metrics.csv"
+    if metrics.is_file():
+        with open(metrics) as f:
+            return sum(1 for line in f if line.strip()) > 1   # a header and a row
+    return False
+
+
+def _recorded_run_dir(run: Path) -> Path | None:
+    """The ``run_dir`` a run's own ``config.yaml`` recorded (where it was when it ran), if any."""
+    import yaml
+
+    try:
+        recorded = yaml.safe_load((run / "config.yaml").read_text()).get("run_dir")
+    except (OSError, ValueError, AttributeError, yaml.YAMLError):
+        return None
+    return Path(recorded).resolve() if recorded else None
+
+
+def _checkpoint_run(ckpt: Path | None) -> Path | None:
+    """The run directory a checkpoint sits in (``<run>/checkpoints/<name>.ckpt``), if it is one."""
+    if ckpt is None or ckpt.parent.name != "checkpoints" or not holds_run(ckpt.parent.parent):
+        return None
+    return ckpt.parent.parent
+
+
 def resolve_run_dir(stage: str | None, given: str | None, ckpt_path: str | None = None) -> Path:
     """This run's own directory; never one that another run wrote.
 
@@ -105,17 +139,32 @@ def resolve_run_dir(stage: str | None, given: str | None, ckpt_path: str | None 
     if _is_child_rank() and os.environ.get(RUN_DIR_ENV):
         return Path(os.environ[RUN_DIR_ENV]).resolve()
     run_dir = Path(given).resolve() if given else default_run_dir().resolve()
-    if not holds_run(run_dir):
+    ckpt = Path(ckpt_path).resolve() if ckpt_path and ckpt_path not in ("last", "best", "hpc") else None
+    if stage in (None, "fit") and ckpt is not None:
+        home = _checkpoint_run(ckpt)
+        if home is not None and home != run_dir and _recorded_run_dir(home) == run_dir:
+            # a run that was moved (or copied): its config names where it was; resume where it is now
+            warnings.warn(f"resuming the run in {home} (the directory of --ckpt_path {ckpt}), not in {run_dir} "
+                          f"(its config's run_dir, where it was before it moved)", stacklevel=2)
+            return home
+    if not holds_run(run_dir) or _is_child_rank():   # (rank 0 checked it; its config.yaml may be there)
         return run_dir
     found = ", ".join(n for n in RUN_FILES if (run_dir / n).exists())
     if stage in (None, "fit"):
-        ckpt = Path(ckpt_path).resolve() if ckpt_path and ckpt_path not in ("last", "best", "hpc") else None
         if ckpt_path == "last" or (ckpt is not None and ckpt.is_relative_to(run_dir)):
             return run_dir   # resuming this run into its own directory
+        from hilmd.rundir import RunLock
+
+        if not run_started(run_dir) and not RunLock(run_dir).busy():
+            # a start-up failure's leftovers (nothing trained, no live process): the corrected rerun goes there
+            warnings.warn(f"--run_dir {run_dir}: the run there stopped before its first step; this run "
+                          f"replaces its {found}", stacklevel=2)
+            return run_dir
         raise SystemExit(
             f"error: --run_dir {run_dir} already holds another run ({found}); a run never overwrites "
             f"another. Pass a new --run_dir (or --run_dir=null for a fresh results/runs/<time>-<pid>), "
-            f"or resume that run with fit --ckpt_path {run_dir}/checkpoints/<checkpoint>.ckpt")
+            f"or resume that run with fit --ckpt_path {run_dir}/checkpoints/<checkpoint>.ckpt"
+            + (f" (--ckpt_path {ckpt} is in another run's directory, {ckpt.parent.parent})" if ckpt else ""))
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     sub = run_dir / f"{stage}-{stamp}-{os.getpid()}"
     n = 1
@@ -213,7 +262,20 @@ class HiLMDCLI(LightningCLI):
         # no --optimizer / --lr_scheduler: they would silently replace HiLMD's configure_optimizers
         # (the paper's AdamW with two learning rates and its cosine schedule)
         kwargs.setdefault("auto_configure_optimizers", False)
-        super().__init__(*args, **kwargs)
+        from hilmd.config_check import ConfigError, check_config_files
+
+        argv = kwargs.get("args")
+        argv = sys.argv[1:] if argv is None else argv if isinstance(argv, (list, tuple)) else []
+        try:
+            check_config_files([str(a) for a in argv])
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
+        self._run_lock = None
+        try:
+            super().__init__(*args, **kwargs)
+        finally:   # the run (a subcommand) ran inside; its directory is free again
+            if self._run_lock is not None:
+                self._run_lock.release()
 
     # -- parser settings: checkpoints read as data ---------------------------------------------
     def _prepare_subcommand_parser(self, klass, subcommand: str, **kwargs):
@@ -268,12 +330,28 @@ class HiLMDCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         global _exported_run_dir
+        from hilmd.config_check import ConfigError, check_config
+
         cfg = self._cfg()
+        try:   # before the run directory, the data module or the model exist
+            check_config(cfg)
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
         run_dir = resolve_run_dir(self.subcommand, cfg.get("run_dir"), cfg.get("ckpt_path"))
         cfg["run_dir"] = str(run_dir)
         os.environ[RUN_DIR_ENV] = _exported_run_dir = str(run_dir)  # DDP children re-launched by Lightning inherit it
         cfg["trainer"]["default_root_dir"] = str(run_dir)
+        from hilmd.scaleout import resolve_num_nodes
+
+        try:   # beyond one node: the count srun / torchrun --nnodes started
+            cfg["trainer"]["num_nodes"] = resolve_num_nodes(cfg["trainer"].get("num_nodes"))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
         self.run_dir = run_dir
+        if self.subcommand is not None and not _is_child_rank():
+            from hilmd.rundir import RunLock
+
+            self._run_lock = RunLock(run_dir).acquire()   # one run per directory, held for the run's life
 
     def _loggers(self) -> list:
         cfg = self._cfg()
@@ -306,6 +384,9 @@ class HiLMDCLI(LightningCLI):
         if trainer_cfg.get("logger") in (None, True):
             kwargs.setdefault("logger", self._loggers())
         trainer = super().instantiate_trainer(**kwargs)
+        from hilmd.rundir import use_atomic_checkpoints
+
+        use_atomic_checkpoints(trainer)   # checkpoints: temporary file beside the target, fsync, rename
         trainer.callbacks.extend(self._extra_callbacks())
         if self.subcommand == "fit":
             _add_periodic_checkpoint(trainer, int(self._cfg().get("checkpoint_every") or 0))
