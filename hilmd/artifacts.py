@@ -479,15 +479,54 @@ def train_backbone(kind: str, world: dict, recipe: Stage0Recipe, out: Path, log)
 
 
 # ------------------------------------------------------------------------------------------
-def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) -> dict:
+BACKBONES = ("resnet50", "vit_b")   # Table HRES's pretrained backbones: built for the sweeps that name them
+
+
+def backbones_needed(texts) -> tuple[str, ...]:
+    """The optional stage-0 parts that ``texts`` (a sweep's command lines and config files) name by
+    folder (``tiny-v3/resnet50``, ``tiny-v3/vit_b``); the core (tokenizer, CLIP, LLM + projection)
+    is always built."""
+    blob = "\n".join(texts)
+    return tuple(b for b in BACKBONES if f"{RECIPE_VERSION}/{b}" in blob)
+
+
+def built_backbones(out: Path) -> tuple[str, ...] | None:
+    """The backbones a finished stage-0 folder holds (a record without the list: all), None when the
+    folder is not finished."""
+    try:
+        rec = json.loads((Path(out) / "stage0.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return tuple(rec.get("backbones", BACKBONES))
+
+
+def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True,
+          backbones: tuple[str, ...] = BACKBONES) -> dict:
+    """Stage 0 into ``out`` (atomically, through ``<out>.partial``): the core and ``backbones``. A
+    finished folder of the same recipe is completed instead: only the backbones it lacks are trained
+    (each part starts from its own seed, so its files are the same bytes whether it is built with the
+    others or later), the parts it has are kept as they are."""
     import torch
 
     recipe = recipe or Stage0Recipe()
+    unknown = sorted(set(backbones) - set(BACKBONES))
+    if unknown:
+        raise ValueError(f"stage 0: unknown backbone(s) {unknown}; known: {list(BACKBONES)}")
     torch.set_num_threads(max(1, min(4, os.cpu_count() or 1)))
     tmp = out.with_name(out.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    have = built_backbones(out)
     record: dict = {"recipe": asdict(recipe), "times_s": {}, "results": {}}
+    same = json.loads(json.dumps(record["recipe"], default=str))   # as stage0.json holds it (tuples as lists)
+    if have is not None and json.loads((out / "stage0.json").read_text())["recipe"] == same:
+        shutil.copytree(out, tmp)   # complete the folder: the core and the backbones it has stay
+        record = json.loads((tmp / "stage0.json").read_text())
+        todo = [b for b in BACKBONES if b in backbones and b not in have]
+        if not todo:
+            shutil.rmtree(tmp)
+            return record
+        return _add_backbones(out, tmp, recipe, record, [*have, *todo], todo, progress)
+    tmp.mkdir(parents=True)
 
     def log(msg: str) -> None:
         if progress:
@@ -508,8 +547,8 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
                      ("llm", lambda p: train_llm(conversations, tokenizer, recipe, p, log,
                                                  keyframe_features(world, tmp / "clip_vision", recipe),
                                                  tmp / "projection")),
-                     ("resnet50", lambda p: train_backbone("resnet50", world, recipe, p, log)),
-                     ("vit_b", lambda p: train_backbone("vit_b", world, recipe, p, log))):
+                     *((b, lambda p, b=b: train_backbone(b, world, recipe, p, log))
+                       for b in BACKBONES if b in backbones)):
         t = time.perf_counter()
         log(f"stage 0: {name}")
         record["results"][name] = fn(tmp / name)
@@ -517,7 +556,12 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
     record["times_s"]["total"] = time.perf_counter() - t0
     from hilmd.runinfo import run_info
 
+    record["backbones"] = [b for b in BACKBONES if b in backbones]
     record["run_info"] = run_info()
+    return _finish(out, tmp, record, log)
+
+
+def _finish(out: Path, tmp: Path, record: dict, log) -> dict:
     (tmp / "stage0.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)  # atomic: a folder named for the recipe is always complete
@@ -525,13 +569,41 @@ def build(out: Path, recipe: Stage0Recipe | None = None, progress: bool = True) 
     return record
 
 
-def ensure_artifacts(scale: str = "tiny", root: str | os.PathLike | None = None, force: bool = False) -> Path | None:
-    """Build the stage-0 artifacts when ``scale`` needs them and they are missing (cached)."""
+def _add_backbones(out: Path, tmp: Path, recipe: Stage0Recipe, record: dict, backbones: list[str],
+                   todo: list[str], progress: bool) -> dict:
+    """Train the backbones ``todo`` into the copy ``tmp`` of a finished folder and swap it in."""
+    from hilmd.runinfo import run_info
+
+    def log(msg: str) -> None:
+        if progress:
+            print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    world = render_world(recipe, progress)
+    for name in todo:
+        t = time.perf_counter()
+        log(f"stage 0: {name} (added to {out.name})")
+        record["results"][name] = train_backbone(name, world, recipe, tmp / name, log)
+        record["times_s"][name] = time.perf_counter() - t
+    record["times_s"]["total"] = record["times_s"].get("total", 0.0) + time.perf_counter() - t0
+    record["backbones"] = [b for b in BACKBONES if b in backbones]
+    record.setdefault("added", []).append({"backbones": todo, "run_info": run_info()})
+    return _finish(out, tmp, record, log)
+
+
+def ensure_artifacts(scale: str = "tiny", root: str | os.PathLike | None = None, force: bool = False,
+                     backbones: tuple[str, ...] = BACKBONES) -> Path | None:
+    """Build the stage-0 artifacts when ``scale`` needs them and they are missing (cached): the core
+    and ``backbones`` (all by default, ``make artifacts``; the sweep runner asks for those its sweep
+    names, ``backbones_needed``); a finished folder lacking one of them is completed (``build``)."""
     if scale != "tiny":
         return None
     out = artifacts_dir(root)
-    if force or not (out / "stage0.json").is_file():
-        build(out)
+    if force:
+        shutil.rmtree(out, ignore_errors=True)
+    have = built_backbones(out)
+    if have is None or not set(backbones) <= set(have):
+        build(out, backbones=backbones)
     return out
 
 
@@ -576,4 +648,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from hilmd.machine import reexec_pinned
+
+    reexec_pinned("tiny", "hilmd.artifacts")   # stage 0 belongs to the tiny scale: under its kernel pin
     sys.exit(main())

@@ -22,6 +22,9 @@ What this CLI adds to Lightning's:
 * the model summary without Lightning's FLOPs column of zeros, with the trainable / frozen
   parameters of each part (``hilmd.callbacks``); no ``--optimizer`` / ``--lr_scheduler`` (HiLMD's own
   AdamW and schedule are the paper's); torch threads = the cores the loader's workers leave;
+* a command composing ``configs/scale/smoke.yaml`` or ``tiny.yaml`` runs under the kernel pin
+  (``hilmd.machine``: ATen / MKL / oneDNN at AVX2, 2 threads; ``python -m hilmd.cli`` restarts itself
+  once with it, ``HILMD_KERNEL_PIN=off`` turns it off), and ``run_info.json`` records the machine;
 * ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
   start per sweep cell);
 * with ``--ckpt_path``, the command line's model settings win over the checkpoint's saved
@@ -42,6 +45,12 @@ from typing import Literal
 from hilmd.env import project_root, setup_environment
 
 setup_environment()
+if __name__ == "__main__":   # `python -m hilmd.cli` at a smoke / tiny scale: restart once with the kernel pin
+    import sys
+
+    from hilmd.machine import reexec_pinned, scale_of_argv
+
+    reexec_pinned(scale_of_argv(sys.argv[1:]), "hilmd.cli")
 
 from lightning.pytorch import Callback, LightningModule, Trainer  # noqa: E402
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint  # noqa: E402

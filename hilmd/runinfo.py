@@ -1,4 +1,4 @@
-"""What every run records about itself: code version, package versions, machine, seed."""
+"""What every run records about itself: code version, package versions, machine (CPU, kernels, pin), seed."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
+
+from hilmd.machine import machine_record
 
 PACKAGES = (
     "torch", "lightning", "torchmetrics", "transformers", "tokenizers", "peft", "wandb", "optuna",
@@ -49,6 +51,8 @@ def run_info(**extra) -> dict:
         "machine": platform.machine(),
         "cpu_count": __import__("os").cpu_count(),
         "torch_threads": torch.get_num_threads(),   # results can differ in the last bits between thread counts
+        # CPU model, torch's CPU capability, MKL / oneDNN, the kernel pin, threads (hilmd.machine)
+        "hardware": machine_record(),
         "cuda": torch.version.cuda if torch.cuda.is_available() else None,
         "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
         "argv": sys.argv,

@@ -201,3 +201,38 @@
   original: "    if threads != torch.get_num_threads():"
   replacement: "    if True:"
   tests: [tests/test_cli_logging.py]
+
+- id: spread-pair-takes-the-smaller
+  why: a pair of rows is judged against the smaller of its two seed spreads (pairs read as apart that are not)
+  file: hilmd/sweeps/stats.py
+  original: "if abs(gap) > max(float(spreads[i]), float(spreads[j])):"
+  replacement: "if abs(gap) > min(float(spreads[i]), float(spreads[j])):"
+  tests: [tests/test_sweep_render.py]
+
+- id: tau-inside-the-spread-keeps-its-verdict
+  why: a tau whose sign the seed spread does not settle still reads "agrees" / "no agreement"
+  file: hilmd/sweeps/render.py
+  original: "if tau is not None and against.get(\"inside\") and against.get(\"settled\") is None:"
+  replacement: "if False:"
+  tests: [tests/test_sweep_render.py]
+
+- id: pin-for-every-scale
+  why: the kernel pin is set for the paper scale too (its GPUs and bf16 are not the tiny scale's class)
+  file: hilmd/machine.py
+  original: "if scale in PINNED_SCALES and pin_enabled(out):"
+  replacement: "if pin_enabled(out):"
+  tests: [tests/test_machine.py]
+
+- id: pin-overrides-the-users-threads
+  why: the pin replaces a thread count the user set
+  file: hilmd/machine.py
+  original: "            out.setdefault(key, value)"
+  replacement: "            out[key] = value"
+  tests: [tests/test_machine.py]
+
+- id: machine-class-trusts-the-variables
+  why: a record with the pin's variables but other kernels in use (AVX512) is named the pinned class
+  file: hilmd/machine.py
+  original: "if pin.get(\"complete\") and capability in (None, \"AVX2\"):"
+  replacement: "if pin.get(\"complete\"):"
+  tests: [tests/test_machine.py]

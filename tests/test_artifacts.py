@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -221,3 +222,46 @@ def test_weighted_answer_forms_change_the_lm_and_uniform_weights_do_not(tmp_path
     for bad in ((1, 1), (1, -1, 1), (0, 0, 0)):
         with pytest.raises(ValueError, match="llm_mix"):
             train_llm(conv, tok, Stage0Recipe(**{**MINI, "llm_steps": 1, "llm_mix": bad}), tmp_path / "bad", lambda m: None)
+
+
+def _file_hashes(folder) -> dict[str, str]:
+    import hashlib
+
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file() and p.name != "stage0.json"}
+
+
+def test_stage0_builds_only_the_backbones_asked_for_and_completes_later_with_the_same_bytes(mini_artifacts, tmp_path):
+    """A sweep that names no HRS backbone gets the core only; a later sweep that names one adds it to
+    the folder; every file of every part built is byte for byte the one-go build's."""
+    from hilmd.artifacts import backbones_needed, built_backbones
+
+    full, _ = mini_artifacts
+    out = tmp_path / "tiny-v3"
+    build(out, Stage0Recipe(**MINI), progress=False, backbones=())
+    assert built_backbones(out) == () and not (out / "resnet50").exists() and not (out / "vit_b").exists()
+    core = _file_hashes(out)
+    assert core == {k: v for k, v in _file_hashes(full).items() if not k.startswith(("resnet50/", "vit_b/"))}
+    build(out, Stage0Recipe(**MINI), progress=False, backbones=("resnet50",))   # completes the folder
+    assert built_backbones(out) == ("resnet50",) and not (out / "vit_b").exists()
+    rec = json.loads((out / "stage0.json").read_text())
+    assert rec["added"][0]["backbones"] == ["resnet50"] and "resnet50" in rec["results"]
+    assert _file_hashes(out) == {k: v for k, v in _file_hashes(full).items() if not k.startswith("vit_b/")}
+    assert built_backbones(full) == ("resnet50", "vit_b")
+    assert backbones_needed(["--config", "x.yaml", '{"p": "artifacts/tiny-v3/vit_b"}']) == ("vit_b",)
+    assert backbones_needed(["artifacts/tiny-v3/llm"]) == ()
+    with pytest.raises(ValueError, match="unknown backbone"):
+        build(out, Stage0Recipe(**MINI), progress=False, backbones=("resnet101",))
+
+
+def test_the_sweep_runner_asks_stage0_for_its_sweeps_backbones(monkeypatch):
+    from hilmd.sweeps.runner import ensure_artifacts_hook
+    from hilmd.sweeps.spec import load_sweep
+
+    asked = []
+    monkeypatch.setattr("hilmd.artifacts.ensure_artifacts", lambda scale, backbones=None, **k: asked.append(backbones))
+    root = Path(__file__).resolve().parents[1]
+    for name, want in (("ablation-backbone", ("resnet50", "vit_b")), ("trends", ()), ("ablation-adapters", ())):
+        sweep = load_sweep(root / "sweeps" / f"{name}.yaml")
+        ensure_artifacts_hook("tiny", lambda *_: None, sweep.cells("tiny", [0]), sweep)
+        assert asked.pop() == want, name

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from pathlib import Path
@@ -410,3 +411,101 @@ def test_compose_rows_must_name_run_rows_of_the_table(tmp_path, edit, expect):
     paper.write_text(text.replace(edit[0], edit[1]))
     with pytest.raises(SweepError, match=_re.escape(f"{paper}: row 'independent': ") + expect):
         load_sweep(tmp_path / "ablation-joint.yaml", root=ROOT)
+
+
+# -- the ordering against the seed spread (issue 27) ----------------------------------------------------
+def _adapters(miou, bleu4=(50.0, 51.0, 52.0, 53.0), seeds=1, machine=None):
+    """ablation-adapters' four rows: one run per seed, seed k adding k * 0.1 (a small spread)."""
+    runs = {}
+    for i, lbl in enumerate(["1", "2", "3", "4"]):
+        runs[lbl] = [{"bleu4": bleu4[i] + 0.1 * k, "miou": miou[i] + (0.1 * k if seeds > 1 else 0), "_seed": k,
+                      **({"_machine": machine} if machine else {})} for k in range(seeds)]
+    return runs
+
+
+def test_pairs_against_spread_by_hand():
+    from hilmd.sweeps.stats import pairs_against_spread
+
+    # the main job's mIoU on the AVX-512 machine (issue 27) against the paper's, spread 1.35:
+    # (1,2) 1.2 inside; (3,4) concordant; the other four discordant -> the sign of tau is settled
+    got = pairs_against_spread([52.6, 57.1, 60.5, 60.4], [11.3, 10.1, 8.2, 6.3], [1.35] * 4)
+    assert (got["concordant"], got["discordant"], got["inside"], got["settled"]) == (1, 4, 1, "disagrees")
+    # the recorded table's mIoU: one concordant, one discordant pair apart, four inside -> not settled
+    got = pairs_against_spread([52.6, 57.1, 60.5, 60.4], [10.3, 8.7, 10.0, 10.4], [1.35] * 4)
+    assert (got["concordant"], got["discordant"], got["inside"], got["settled"]) == (1, 1, 4, None)
+    # per-row spreads: a pair takes the larger of its two; a pair tied in the paper is not counted
+    got = pairs_against_spread([1, 2, 2], [0.0, 1.0, 3.0], [0.5, 2.5, 0.1])
+    assert got == {"pairs": 2, "apart": 1, "concordant": 1, "discordant": 0, "inside": 1, "settled": None}
+    with pytest.raises(ValueError):
+        pairs_against_spread([1, 2], [1, 2], [1.0])
+
+
+def test_one_seed_table_reads_within_the_seed_spread_of_trends():
+    """One seed: the spread is the one trends measured at the scale (recorded when results/trends is
+    absent), named as such; tau = 0 inside it reads "within the seed spread", a settled tau keeps its word."""
+    from hilmd.sweeps.render import RECORDED_SPREAD, to_markdown
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    table = build_table(sweep, _adapters([10.3, 8.7, 10.0, 10.4]), "tiny")
+    o = {x["key"]: x for x in table["ordering"]}
+    assert o["miou"]["tau_b"] == pytest.approx(0.0) and o["miou"]["verdict"] == "within the seed spread"
+    assert o["miou"]["spread"] == RECORDED_SPREAD["tiny"]["values"]["miou"] and o["miou"]["spread_kind"] == "recorded"
+    assert (o["miou"]["apart"], o["miou"]["pairs"]) == (2, 6)
+    # B4 50 51 52 53 against the paper's 55.4 55.6 56.3 56.2: every pair 1+ apart > 0.75 -> tau's own verdict
+    assert o["bleu4"]["verdict"] == "mostly agrees" and o["bleu4"]["inside"] == 0
+    assert o["avg"]["spread_kind"] is None and o["avg"]["verdict"] != "within the seed spread"   # no spread known
+    md = to_markdown(table)
+    assert "| mIoU | 4 | +0.00 | 1.35¹ | 2 of 6 | within the seed spread |" in md
+    assert "| AVG | 4 |" in md and "| unknown | – |" in md
+    assert "as recorded in docs/results.md" in md
+    far = build_table(sweep, _adapters([11.3, 10.1, 8.2, 6.3]), "tiny")
+    assert {x["key"]: x["verdict"] for x in far["ordering"]}["miou"] == "disagrees"
+    # smoke has no recorded spread: nothing is judged
+    smoke = build_table(sweep, _adapters([10.3, 8.7, 10.0, 10.4]), "smoke")
+    assert {x["key"]: x["verdict"] for x in smoke["ordering"]}["miou"] == "no agreement"
+
+
+def test_seeded_table_uses_its_own_seeds():
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    # seeds' std ~0.07 per row: 10.3 8.7 10.0 10.4 are all apart -> tau 0 is "no agreement", not the spread's
+    table = build_table(sweep, _adapters([10.3, 8.7, 10.0, 10.4], seeds=2), "tiny")
+    o = {x["key"]: x for x in table["ordering"]}
+    assert o["miou"]["spread_kind"] == "seeds" and o["miou"]["spread"] == pytest.approx(math.sqrt(0.005))
+    assert o["miou"]["inside"] == 0 and o["miou"]["verdict"] == "no agreement"
+
+
+def test_reference_spread_from_the_trends_records(tmp_path):
+    """results/trends' finished cells (the current grid's): per metric, the median of the rows' stds."""
+    from hilmd.sweeps.render import RECORDED_SPREAD, reference_spread
+
+    trends = load_sweep(ROOT / "sweeps" / "trends.yaml")
+    assert reference_spread(tmp_path, "tiny", ROOT) == RECORDED_SPREAD["tiny"]   # nothing there: the recorded one
+    for cell in trends.cells("tiny", [0, 1]):
+        d = tmp_path / "trends" / cell.dirname
+        d.mkdir(parents=True)
+        row = [c.label for c in trends.cells("tiny", [0])].index(cell.label)
+        miou = 10.0 + (row + 1) * (0.5 if cell.seed else -0.5)   # row r: 10 -/+ (r+1)/2, std (r+1)/sqrt(2)
+        (d / "cell.json").write_text(json.dumps({"status": "done", "scale": "tiny", "key": cell.key, "seed": cell.seed,
+                                                 "label": cell.label, "metrics": {"miou": miou, "bleu4": 50.0}}))
+        (d / "test_metrics.json").write_text("{}")
+    got = reference_spread(tmp_path, "tiny", ROOT)
+    rows = len(trends.cells("tiny", [0]))
+    assert got["kind"] == "trends" and str(tmp_path / "trends") in got["source"] and f"{rows} rows" in got["source"]
+    import statistics
+
+    assert got["values"]["miou"] == pytest.approx(statistics.median([(r + 1) / math.sqrt(2) for r in range(rows)]))
+    assert got["values"]["bleu4"] == 0.0
+    assert reference_spread(tmp_path, "smoke", ROOT) is None   # another scale's cells are not it
+
+
+def test_the_header_names_the_machine_class():
+    from hilmd.machine import PINNED_CLASS
+    from hilmd.sweeps.render import to_markdown
+
+    sweep = load_sweep(ROOT / "sweeps" / "ablation-adapters.yaml")
+    md = to_markdown(build_table(sweep, _adapters([1, 2, 3, 4], machine=PINNED_CLASS), "tiny"))
+    assert f"Machine: {PINNED_CLASS}\n" in md
+    runs = _adapters([1, 2, 3, 4], machine=PINNED_CLASS)
+    runs["4"][0]["_machine"] = "AMD EPYC (x86_64), AVX512 kernels, 2 threads, not pinned"
+    assert "Machine: mixed: " in to_markdown(build_table(sweep, runs, "tiny"))
+    assert "Machine: not recorded" in to_markdown(build_table(sweep, _adapters([1, 2, 3, 4]), "tiny"))

@@ -372,7 +372,8 @@ def test_jobs_run_cells_two_at_a_time_with_the_same_results(fake, tmp_path):
     assert serial.returncode == 0, serial.stderr
     timeline = tmp_path / "timeline.jsonl"
     env = {k: v for k, v in fake["env"].items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    env.update(FAKE_TIMELINE=str(timeline), FAKE_SLEEP="1.0")
+    # without the kernel pin (which fixes 2 threads at smoke / tiny: test_pinned_cells_...), the cores are shared
+    env.update(FAKE_TIMELINE=str(timeline), FAKE_SLEEP="1.0", HILMD_KERNEL_PIN="off")
     res = subprocess.run(_sweep_command(fake["out"], "--cli", " ".join(fake["cli"]), "--jobs", "2"), cwd=ROOT,
                          env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -418,3 +419,27 @@ def test_sigterm_ends_every_running_cell_and_leaves_them_running(fake, tmp_path)
     recs = _records(fake["out"])
     assert sorted(r["status"] for r in recs.values()) == ["running", "running"]   # a rerun reruns them
     assert not [e for e in _timeline(timeline) if e["event"] == "end"]
+
+
+def test_pinned_cells_record_the_pin_and_keep_its_threads_whatever_the_jobs(fake, tmp_path):
+    """At smoke scale every cell runs under the kernel pin (hilmd.machine): in its environment, in its
+    cell.json, in the table's machine line; 2 jobs do not change its thread count."""
+    from hilmd.machine import KERNEL_PIN, PINNED_CLASS
+
+    timeline = tmp_path / "timeline.jsonl"
+    env = {k: v for k, v in fake["env"].items() if k not in KERNEL_PIN and k != "HILMD_KERNEL_PIN"}
+    env.update(FAKE_TIMELINE=str(timeline))
+    res = subprocess.run(_sweep_command(fake["out"], "--cli", " ".join(fake["cli"]), "--jobs", "2", "--only", "1", "2"),
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert {e["omp"] for e in _timeline(timeline) if e["event"] == "start"} == {KERNEL_PIN["OMP_NUM_THREADS"]}
+    for rec in _records(fake["out"]).values():
+        assert rec["machine"]["kernel_pin"]["variables"] == KERNEL_PIN and rec["machine"]["kernel_pin"]["complete"]
+        assert rec["machine"]["cpu"]["arch"] and rec["threads"] == "2"
+    assert f"Machine: {PINNED_CLASS}" in (fake["out"] / "ablation-adapters" / "table.md").read_text()
+    # a cell whose own process wrote run_info.json: its record of the machine replaces the runner's
+    from hilmd.sweeps.runner import _run_hardware
+
+    cell = next((fake["out"] / "ablation-adapters").glob("*/cell.json")).parent
+    (cell / "run_info.json").write_text(json.dumps({"hardware": {"class": "x"}}))
+    assert _run_hardware(cell) == {"class": "x"}

@@ -3,8 +3,13 @@
 
 One line per paper row (in the paper's order; grid points that are no paper row follow), our metric
 (mean ± std over seeds) beside the paper's for every column of the paper's table, the scale and the
-size-bin setting. Under it, per metric, Kendall's tau-b between the paper's and our values over the
-rows that have both: does our run order the rows as the paper does? A difference row (``delta``)
+size-bin setting, and the class of machines the numbers hold on (``hilmd.machine.machine_class`` of
+the cells' records: pinned kernels, or the one machine). Under it, per metric, Kendall's tau-b between
+the paper's and our values over the rows that have both: does our run order the rows as the paper
+does? -- and whether the rows' differences exceed the seed spread (``stats.pairs_against_spread``):
+the sweep's own seeds where every row has two or more, else the spread the ``trends`` sweep measured
+at that scale (``reference_spread``: ``results/trends`` when it is there, else ``RECORDED_SPREAD``);
+a tau whose sign the spread does not settle reads "within the seed spread". A difference row (``delta``)
 is ours A - B and stays out of the ordering; a composed row (``compose``: Table joint's
 "independent", two separately trained models) is merged seed by seed from two run rows
 (``compose_runs``) and then counts as any row.
@@ -20,7 +25,7 @@ from typing import Any
 
 from hilmd.evaluation.metrics import BOX_KEYS, CAPTION_KEYS
 from hilmd.sweeps.spec import Sweep
-from hilmd.sweeps.stats import is_constant, kendall_tau_b, mean_std
+from hilmd.sweeps.stats import is_constant, kendall_tau_b, mean_std, pairs_against_spread
 
 DERIVED = {"avg": ("bleu4", "miou")}  # the paper's AVG column: the mean of B4 and mIoU
 
@@ -127,12 +132,72 @@ def profile_value(profile: dict | None, sweep: Sweep, row) -> float | None:
     return None
 
 
+TRENDS = "trends"   # the sweep whose seeds measure the seed spread of a scale (sweeps/trends.yaml)
+
+#: The seed spread ``trends`` measured, for a machine without its records: per metric, the median over
+#: its six rows of each row's std over 5 seeds, from the trends table of docs/results.md (tiny scale,
+#: generated 2026-12-15; B4 stds 0.5 0.5 0.4 5.8 1.2 1.0, CIDEr 9.0 12.8 3.8 33.2 13.6 3.8, mIoU 1.2 1.4
+#: 0.1 1.3 1.8 2.4; IoU_S prints 0.0 and is left out). Made on the machine that recorded that table,
+#: before the kernel pin (issue 27).
+RECORDED_SPREAD: dict[str, dict] = {
+    "tiny": {"values": {"bleu4": 0.75, "cider": 10.9, "miou": 1.35}, "kind": "recorded",
+             "source": "the trends sweep's seed spread at scale tiny as recorded in docs/results.md (5 seeds, "
+                       "2026-12-15, before the kernel pin): the median of its rows' stds"},
+}
+
+
+def reference_spread(results_root: Path | None, scale: str, root: Path | None = None) -> dict | None:
+    """The seed spread of ``scale`` for a table whose rows have one seed: per metric, the median over
+    the ``trends`` sweep's rows (those with 2+ seeds) of each row's std over its seeds, from its
+    finished cells under ``results_root/trends`` (the current grid's only: ``collect_local``); else
+    ``RECORDED_SPREAD[scale]``; else None. ``{"values": {metric: std}, "kind", "source"}``."""
+    import statistics
+
+    if results_root is not None and root is not None and (Path(root) / "sweeps" / f"{TRENDS}.yaml").is_file():
+        try:
+            from hilmd.sweeps.runner import collect_local
+            from hilmd.sweeps.spec import load_sweep
+
+            runs = collect_local(load_sweep(Path(root) / "sweeps" / f"{TRENDS}.yaml", root), Path(results_root), scale)
+        except Exception:   # noqa: BLE001 - unreadable records: the recorded value
+            runs = {}
+        runs = {label: ms for label, ms in runs.items() if len(ms) >= 2}
+        keys = sorted({k for ms in runs.values() for m in ms for k in m if not k.startswith("_")} | set(DERIVED))
+        values = {}
+        for key in keys:
+            stds = [mean_std([v for v in (our_value(m, key) for m in ms) if v is not None])[1] for ms in runs.values()]
+            stds = [s for s in stds if s is not None]
+            if stds:
+                values[key] = statistics.median(stds)
+        if values:
+            seeds = sorted({len(ms) for ms in runs.values()})
+            return {"values": values, "kind": "trends",
+                    "source": f"the trends sweep's seed spread at scale {scale} ({Path(results_root) / TRENDS}, "
+                              f"{len(runs)} rows, {'/'.join(map(str, seeds))} seeds): the median of its rows' stds"}
+    return RECORDED_SPREAD.get(scale)
+
+
+def _machines(results: dict[str, list[dict]]) -> list[str]:
+    """The machine classes of the cells' records (``_machine``), each once, in order."""
+    seen: list[str] = []
+    for runs in results.values():
+        for m in runs:
+            c = m.get("_machine")
+            if c and c not in seen:
+                seen.append(c)
+    return seen
+
+
 def build_table(
     sweep: Sweep, results: dict[str, list[dict]], scale: str, failures: dict[str, str] | None = None,
-    profile: dict | None = None,
+    profile: dict | None = None, spread: dict | None = None,
 ) -> dict:
-    """The table as data: rows with paper and our values per column, and the ordering check."""
+    """The table as data: rows with paper and our values per column, the ordering check, and the
+    ordering against the seed spread (``spread``: the reference of one-seed rows, as
+    ``reference_spread`` gives it; default ``RECORDED_SPREAD[scale]``)."""
     failures = failures or {}
+    spread = RECORDED_SPREAD.get(scale) if spread is None else spread
+    machines = _machines(results)
     results = with_composed(sweep, results)
     columns = sweep.columns
     labels = [r.label for r in sweep.rows]
@@ -201,13 +266,13 @@ def build_table(
     ordering = []
     for col in columns:
         key = col["key"]
-        pairs = [
-            (_num(e["values"][key]["paper"]), e["values"][key]["ours"])
-            for e in rows
+        counted = [
+            e for e in rows
             if _num(e["values"][key]["paper"]) is not None
             and e["values"][key]["ours"] is not None
             and not (row_objs.get(e["label"]) and row_objs[e["label"]].delta)
         ]
+        pairs = [(_num(e["values"][key]["paper"]), e["values"][key]["ours"]) for e in counted]
         tau = kendall_tau_b([p for p, _ in pairs], [o for _, o in pairs]) if len(pairs) >= 2 else None
         if len(pairs) < 2:
             verdict = "not enough rows"
@@ -225,8 +290,12 @@ def build_table(
             verdict = "no agreement"
         else:
             verdict = "disagrees"
+        against = _against_spread(counted, key, spread)
+        if tau is not None and against.get("inside") and against.get("settled") is None:
+            verdict = "within the seed spread"
         ordering.append(
-            {"key": key, "header": col.get("header", key), "n": len(pairs), "tau_b": tau, "verdict": verdict}
+            {"key": key, "header": col.get("header", key), "n": len(pairs), "tau_b": tau, "verdict": verdict,
+             **against}
         )
     return {
         "sweep": sweep.name,
@@ -235,6 +304,7 @@ def build_table(
                                    {c["key"]: int(c.get("decimals", 1)) for c in columns}),
         "caption": sweep.paper.get("caption"),
         "scale": scale,
+        "machines": machines,
         "size_bins": size_bins,
         "columns": columns,
         "rows": rows,
@@ -242,6 +312,27 @@ def build_table(
         "notes": list(sweep.paper.get("notes") or []),
         "failures": failures,
     }
+
+
+def _against_spread(counted: list[dict], key: str, spread: dict | None) -> dict:
+    """The ordering's pairs against the seed spread (``stats.pairs_against_spread``): the rows' own stds
+    when every row has 2+ seeds, else the reference ``spread`` of the metric; ``spread_kind`` None
+    (and nothing judged) when neither is known."""
+    none = {"spread": None, "spread_kind": None, "spread_source": None}
+    if len(counted) < 2:
+        return none
+    stds = [e["values"][key]["std"] for e in counted]
+    if all(e["seeds"] >= 2 for e in counted) and all(s is not None for s in stds):
+        spreads, kind, source, shown = stds, "seeds", "this sweep's seeds (each row's std; a pair: the larger)", max(stds)
+    elif spread and spread.get("values", {}).get(key) is not None:
+        shown = float(spread["values"][key])
+        spreads, kind, source = [shown] * len(counted), spread.get("kind", "reference"), spread.get("source")
+    else:
+        return none
+    paper = [_num(e["values"][key]["paper"]) for e in counted]
+    ours = [e["values"][key]["ours"] for e in counted]
+    return {"spread": shown, "spread_kind": kind, "spread_source": source,
+            **pairs_against_spread(paper, ours, spreads)}
 
 
 def check_findings(findings: list[dict], results: dict[str, list[dict]], decimals: dict[str, int] | None = None
@@ -293,12 +384,13 @@ def render(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     profile = None
+    spread = reference_spread(out_dir.parent, scale, sweep.root)
     if any(c.get("ours") == PROFILE for c in sweep.columns):
         profile = load_profile(out_dir.parent / PROFILE_JSON)
         if profile is None:
             print(f"[sweep] {out_dir.parent / PROFILE_JSON} is missing: our compute column stays empty "
                   "(make figure-resolution-cost writes it)")
-    table = build_table(sweep, results, scale, failures, profile)
+    table = build_table(sweep, results, scale, failures, profile, spread)
     table["source"] = source
     (out_dir / "table.md").write_text(to_markdown(table))
     write_csv(table, out_dir / "table.csv")
@@ -329,6 +421,8 @@ def to_markdown(table: dict) -> str:
     lines += [
         f"Scale: **{table['scale']}** · size bins: {_size_bins_text(table['size_bins'])} · source: {table.get('source', 'local')}",
         "",
+        f"Machine: {machine_text(table.get('machines'))}",
+        "",
     ]
     head = (["Group"] if has_group else []) + ["Row"]
     for c in cols:
@@ -354,11 +448,25 @@ def to_markdown(table: dict) -> str:
         "Ordering of the rows, ours against the paper's (Kendall's tau-b over rows with both values):",
         "",
     ]
-    lines.append("| metric | rows | tau_b | verdict |")
-    lines.append("|---|---|---|---|")
+    lines.append("| metric | rows | tau_b | seed spread | pairs apart | verdict |")
+    lines.append("|---|---|---|---|---|---|")
+    decimals = {c["key"]: int(c.get("decimals", 1)) for c in cols}
+    sources: list[str] = []
     for o in table["ordering"]:
         tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
-        lines.append(f"| {o['header']} | {o['n']} | {tau} | {o['verdict']} |")
+        if o.get("spread_kind"):
+            if o["spread_source"] not in sources:
+                sources.append(o["spread_source"])
+            mark = "¹²³⁴⁵"[sources.index(o["spread_source"])] if len(sources) <= 5 else ""
+            spread = ("≤ " if o["spread_kind"] == "seeds" else "") + f"{o['spread']:.{decimals.get(o['key'], 1) + 1}f}{mark}"
+            apart = f"{o['apart']} of {o['pairs']}"
+        else:
+            spread, apart = "unknown", "–"
+        lines.append(f"| {o['header']} | {o['n']} | {tau} | {spread} | {apart} | {o['verdict']} |")
+    lines += ["", "A pair of rows is apart when our two values differ by more than the seed spread (the larger of "
+              "the two rows'); a tau whose sign the pairs inside the spread could turn reads \"within the seed "
+              "spread\". Seed spread: " + ("; ".join(f"{'¹²³⁴⁵'[i] if len(sources) <= 5 else ''}{s}"
+                                              for i, s in enumerate(sources)) or "unknown for every metric") + "."]
     if table.get("findings"):
         lines += ["", "The paper's findings, row against row (shown: the gap is larger than the spread, the "
                   "larger of the two rows' stds over seeds):", "",
@@ -377,6 +485,15 @@ def to_markdown(table: dict) -> str:
             last = err.splitlines()[-1] if err else ""
             lines.append(f"- {label}: {last}")
     return "\n".join(lines) + "\n"
+
+
+def machine_text(machines: list[str] | None) -> str:
+    """The header's machine line: the class(es) of machines the cells' numbers hold on."""
+    if not machines:
+        return "not recorded (cells from before the machine was recorded, or another source)"
+    if len(machines) == 1:
+        return machines[0]
+    return "mixed: " + "; ".join(machines) + " (rows from different machine classes are not comparable bit for bit)"
 
 
 def write_csv(table: dict, path: Path) -> None:

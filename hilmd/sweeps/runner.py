@@ -4,7 +4,8 @@ Layout under ``<out>/<sweep>/``::
 
     <row-slug>-seed<k>-<key>/      one cell = the CLI's run directory (--run_dir)
         cell.json                  status (running | done | failed), overrides, seed, scale, command,
-                                   git commit, package versions, wall time, peak RSS, metrics, error
+                                   git commit, package versions, machine (CPU, torch's capability,
+                                   MKL / oneDNN, kernel pin, threads), wall time, peak RSS, metrics, error
         config.yaml                the resolved config (written by the CLI)
         test_metrics.json          the metrics (written by the CLI's test after fit)
         stdout.log, stderr.log
@@ -70,18 +71,34 @@ def default_cli() -> list[str]:
 # ----------------------------------------------------------------------------------------------
 # stage-0 hook
 # ----------------------------------------------------------------------------------------------
-def ensure_artifacts_hook(scale: str, log=print) -> bool:
+def ensure_artifacts_hook(scale: str, log=print, cells: list[Cell] | None = None, sweep: Sweep | None = None) -> bool:
     """HOOK (stage 0): build the scale's pretrained substitutes before any cell runs.
 
-    Calls ``hilmd.artifacts.ensure_artifacts(scale)`` when that module exists; skips otherwise.
-    Errors raised inside it are not swallowed: a broken stage 0 stops the sweep before it starts.
+    Calls ``hilmd.artifacts.ensure_artifacts(scale)`` when that module exists; skips otherwise. With
+    the sweep's ``cells``, only what they need: the core and the optional backbones their command
+    lines or config files name (``backbones_needed``). Errors raised inside it are not swallowed: a
+    broken stage 0 stops the sweep before it starts.
     """
     if importlib.util.find_spec("hilmd.artifacts") is None:
         log(f"[sweep] stage 0: hilmd.artifacts not present, skipped (scale {scale})")
         return False
-    from hilmd.artifacts import ensure_artifacts  # noqa: PLC0415
+    from hilmd.artifacts import BACKBONES, backbones_needed, ensure_artifacts  # noqa: PLC0415
 
-    ensure_artifacts(scale)
+    if cells is None or sweep is None:
+        ensure_artifacts(scale)
+        return True
+    texts = []
+    for cell in cells:
+        args = cell.cli_args(sweep.scale_config(scale))
+        texts += args
+        for i, a in enumerate(args[:-1]):
+            if a == "--config" and (sweep.root / args[i + 1]).is_file():
+                texts.append((sweep.root / args[i + 1]).read_text())
+    needed = backbones_needed(texts)
+    if scale == "tiny" and needed != BACKBONES:
+        log(f"[sweep] stage 0: the core{' and ' + ', '.join(needed) if needed else ''} "
+            f"(this sweep names no {', '.join(b for b in BACKBONES if b not in needed)})")
+    ensure_artifacts(scale, backbones=needed)
     return True
 
 
@@ -114,6 +131,23 @@ def environment_record(root: Path) -> dict:
         return {"git": git_info(root), "packages": package_versions()}
     except Exception as err:  # the record must never stop a sweep
         return {"git": None, "packages": None, "error": repr(err)}
+
+
+def _machine_record(env: dict[str, str]) -> dict | None:
+    try:
+        from hilmd.machine import machine_record
+
+        return machine_record(with_torch=False, env=env)
+    except Exception as err:  # noqa: BLE001 - the record must never stop a sweep
+        return {"error": repr(err)}
+
+
+def _run_hardware(cell_dir: Path) -> dict | None:
+    """The machine as the cell's own process saw it (``run_info.json``'s ``hardware``), if written."""
+    try:
+        return json.loads((cell_dir / "run_info.json").read_text()).get("hardware")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _tail(path: Path, limit: int = STDERR_TAIL) -> str:
@@ -349,6 +383,9 @@ def run_cell(
         # what the cell ran on: torch threads (OMP_NUM_THREADS; null = torch's default) and GPUs
         "threads": env.get("OMP_NUM_THREADS"),
         "cuda_visible_devices": env.get("CUDA_VISIBLE_DEVICES"),
+        # CPU, kernel pin (as the cell's environment has it); replaced by the cell's own record
+        # (run_info.json's "hardware": torch's capability, MKL / oneDNN, threads) when it has one
+        "machine": _machine_record(env),
         "previous_attempt": str(previous) if previous else None,
         **env_record,
     }
@@ -414,6 +451,7 @@ def run_cell(
         metrics=metrics,
         error=error,
         resolved_config="config.yaml" if (cell_dir / "config.yaml").is_file() else None,
+        machine=_run_hardware(cell_dir) or record["machine"],
     )
     write_json_atomic(cell_dir / "cell.json", record)
     return CellResult(cell, cell_dir, record["status"], wall, error=error)
@@ -449,8 +487,13 @@ def _fmt_duration(s: float) -> str:
     return f"{h}h{m:02d}m{sec:02d}s" if h else (f"{m}m{sec:02d}s" if m else f"{sec}s")
 
 
-def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
-    env = dict(os.environ if base is None else base)
+def child_env(base: dict[str, str] | None = None, scale: str | None = None) -> dict[str, str]:
+    """The cells' environment: ``base`` (the runner's), offline hubs, and at a smoke or tiny ``scale`` the
+    kernel pin (``hilmd.machine.pinned_env``: ATen / MKL / oneDNN at AVX2, 2 threads; a variable set
+    by the user wins, ``HILMD_KERNEL_PIN=off`` none)."""
+    from hilmd.machine import pinned_env
+
+    env = pinned_env(scale, os.environ if base is None else base)
     env.setdefault("WANDB_MODE", "offline")
     env.setdefault("HF_HUB_OFFLINE", "1")
     env.setdefault("TRANSFORMERS_OFFLINE", "1")
@@ -492,11 +535,11 @@ def run_sweep(
 
         preflight(sweep, scale, only, log)
     if artifacts:
-        ensure_artifacts_hook(scale, log)
-    env = child_env()
+        ensure_artifacts_hook(scale, log, cells, sweep)
+    env = child_env(scale=scale)
     env_record = environment_record(sweep.root)
 
-    slots = job_slots(jobs)
+    slots = job_slots(jobs, base=env)   # pinned: the pin's thread count, whatever --jobs
     stop_signals = [signal.SIGTERM, signal.SIGINT, signal.SIGHUP]
     previous = {sig: signal.getsignal(sig) for sig in stop_signals}
 
@@ -680,6 +723,10 @@ def path_of(sweep_out: Path, rec: dict) -> Path:
 def _cell_extras(rec: dict, cell_dir: Path) -> dict:
     """Columns from the cell's own record: seed, cost, trainable parameters (run_info.json)."""
     extras = {"_seed": rec.get("seed"), "_wall_time_s": rec.get("wall_time_s")}
+    if rec.get("machine"):
+        from hilmd.machine import machine_class
+
+        extras["_machine"] = machine_class(rec["machine"])
     if rec.get("peak_rss_mib") is not None:
         extras["_peak_rss_mib"] = rec["peak_rss_mib"]
         extras["_peak_rss_gib"] = rec["peak_rss_mib"] / 1024

@@ -1,4 +1,4 @@
-"""Kendall's tau-b (scipy's) and mean ± std for the sweep tables."""
+"""Kendall's tau-b (scipy's), mean ± std and the rows' pairs against the seed spread, for the sweep tables."""
 
 from __future__ import annotations
 
@@ -51,3 +51,36 @@ def mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
         return m, None
     var = sum((v - m) ** 2 for v in vals) / (len(vals) - 1)
     return m, math.sqrt(var)
+
+
+def pairs_against_spread(paper: Sequence[float], ours: Sequence[float], spreads: Sequence[float]) -> dict:
+    """How the rows' pairs that Kendall's tau orders stand against the seed spread.
+
+    ``spreads[i]`` is row i's seed spread (its std over seeds, or one reference std for every row).
+    A pair of rows (not tied in the paper's values) is *apart* when our two values differ by more
+    than the larger of the two rows' spreads (the rule of the findings: a gap larger than the
+    spread), else *inside* the spread. Apart pairs are concordant or discordant with the paper. The
+    sign of tau is settled by the spread when it holds whichever way the inside pairs fall:
+    ``concordant - discordant > inside`` (agrees) or ``discordant - concordant > inside``
+    (disagrees); otherwise the ordering is within the seed spread."""
+    if not (len(paper) == len(ours) == len(spreads)):
+        raise ValueError(f"pairs_against_spread: {len(paper)}, {len(ours)}, {len(spreads)} values")
+    p, o = _snap(paper), _snap(ours)
+    concordant = discordant = inside = 0
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            dp = (p[i] > p[j]) - (p[i] < p[j])
+            if dp == 0:
+                continue
+            gap = o[i] - o[j]
+            if abs(gap) > max(float(spreads[i]), float(spreads[j])):
+                if ((gap > 0) - (gap < 0)) == dp:
+                    concordant += 1
+                else:
+                    discordant += 1
+            else:
+                inside += 1
+    settled = ("agrees" if concordant - discordant > inside
+               else "disagrees" if discordant - concordant > inside else None)
+    return {"pairs": concordant + discordant + inside, "apart": concordant + discordant,
+            "concordant": concordant, "discordant": discordant, "inside": inside, "settled": settled}
