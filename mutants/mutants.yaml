@@ -236,3 +236,31 @@
   original: "if pin.get(\"complete\") and capability in (None, \"AVX2\"):"
   replacement: "if pin.get(\"complete\"):"
   tests: [tests/test_machine.py]
+
+- id: step-profile-parts-not-found
+  why: the per-part counts look the parts up without the root module's name (every part reads 0)
+  file: diagnostics/step_profile.py
+  original: "parts = {name: mods.get(f\"{root}.{name}\", 0) for name in parts_of(model)}"
+  replacement: "parts = {name: mods.get(name, 0) for name in parts_of(model)}"
+  tests: [tests/test_step_profile.py]
+
+- id: step-profile-peak-is-the-slower-rate
+  why: the fraction of peak divides by the slower of the machine's two rates
+  file: diagnostics/step_profile.py
+  original: "peak = max(rates[\"matmul_gmacs\"], rates[\"conv_gmacs\"])"
+  replacement: "peak = min(rates[\"matmul_gmacs\"], rates[\"conv_gmacs\"])"
+  tests: [tests/test_step_profile.py]
+
+- id: stage0-backbones-always-built
+  why: stage 0 trains both HRS backbones whatever the sweep names
+  file: hilmd/artifacts.py
+  original: "for b in BACKBONES if b in backbones)):"
+  replacement: "for b in BACKBONES)):"
+  tests: [tests/test_artifacts.py]
+
+- id: report-machine-of-the-reporter
+  why: the report names the machine it runs on, not the one the cells ran on
+  file: hilmd/sweeps/report.py
+  original: "    return \" | \".join(seen) or \"not recorded in the cells\""
+  replacement: "    import platform\n    return platform.platform()"
+  tests: [tests/test_report.py]

@@ -78,3 +78,40 @@ def test_the_committed_results_page_holds_the_notes_and_links_the_log():
     page, notes = (docs / "results.md").read_text(), (docs / "results_notes.md").read_text().strip()
     assert notes in page and page.index(notes) < page.index(f"[the log]({LOG})") < page.index("## Stage 0")
     assert (docs / LOG).read_text().startswith("# Log of measurements\n")
+
+
+def test_report_names_the_cells_machine_not_the_reporting_one(tmp_path):
+    from hilmd.machine import PINNED_CLASS
+    from hilmd.sweeps.report import sweep_section
+
+    results = _sweep(tmp_path)
+    text = sweep_section("demo", results, tmp_path / "docs")
+    assert "machine: not recorded in the cells." in text      # older cells: never this machine's platform
+    machine = {"cpu": {"model": "Some CPU", "arch": "x86_64"}, "cpu_count": 16, "platform": "Linux-x",
+               "kernel_pin": {"complete": True}, "torch": {"cpu_capability": "AVX2", "threads": 2}}
+    for p in (results / "demo").glob("*/cell.json"):
+        p.write_text(json.dumps({**json.loads(p.read_text()), "machine": machine}))
+    text = sweep_section("demo", results, tmp_path / "docs")
+    assert f"machine: Some CPU, 16 CPUs, Linux-x; numbers of the class: {PINNED_CLASS}." in text
+
+
+def test_stage0_section_lists_the_backbones_that_were_built(tmp_path, monkeypatch):
+    from hilmd.artifacts import RECIPE_VERSION
+    from hilmd.sweeps.report import stage0_section
+
+    art = tmp_path / "artifacts" / RECIPE_VERSION
+    art.mkdir(parents=True)
+    res = {"tokenizer": {"vocab_size": 9}, "llm": {"params": 1e6, "final_loss": 0.5},
+           "clip": {"params": 1e6, "image_to_text_acc": 0.1, "chance_acc": 0.01}}
+    times = {"render": 1, "tokenizer": 1, "llm": 2, "clip": 3, "total": 7}
+    (art / "stage0.json").write_text(json.dumps({"recipe": {"version": RECIPE_VERSION}, "times_s": times,
+                                                 "results": res, "backbones": []}))
+    monkeypatch.setenv("HILMD_HOME", str(tmp_path))
+    text = stage0_section(tmp_path)
+    assert "| clip |" in text and "| resnet50 |" not in text and "| vit_b |" not in text
+    res["resnet50"] = {"params": 1e5, "train_acc": 0.8, "majority_acc": 0.25}
+    (art / "stage0.json").write_text(json.dumps({"recipe": {"version": RECIPE_VERSION}, "times_s": {**times, "resnet50": 4},
+                                                 "results": res, "backbones": ["resnet50"]}))
+    text = stage0_section(tmp_path)
+    assert "| resnet50 | ResNet-50-shaped (0.10M), crop classification | train acc 0.80 (majority 0.25) | 4 s |" in text
+    assert "| vit_b |" not in text

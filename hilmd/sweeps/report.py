@@ -31,17 +31,21 @@ def _cells(sweep_dir: Path) -> list[dict]:
 
 
 def _machine(cells: list[dict]) -> str:
-    for c in cells:
-        env = c.get("environment") or c.get("env") or {}
-        info = c.get("run_info") or {}
-        plat = env.get("platform") or info.get("platform")
-        cpus = env.get("cpu_count") or info.get("cpu_count")
-        if plat:
-            return f"{plat}, {cpus} CPUs" if cpus else str(plat)
-    import os
-    import platform
+    """The cells' machine from their records (``cell.json``'s ``machine``): CPU model, cores, the
+    class of machines the numbers hold on (``hilmd.machine.machine_class``); each distinct one once.
+    Cells recorded before the machine was: "not recorded" (never this machine's, which is not theirs)."""
+    from hilmd.machine import machine_class
 
-    return f"{platform.platform()}, {os.cpu_count()} CPUs"
+    seen: list[str] = []
+    for c in cells:
+        m = c.get("machine")
+        if not m:
+            continue
+        cpu = (m.get("cpu") or {}).get("model") or "unknown CPU"
+        text = f"{cpu}, {m.get('cpu_count') or '?'} CPUs, {m.get('platform') or '?'}; numbers of the class: {machine_class(m)}"
+        if text not in seen:
+            seen.append(text)
+    return " | ".join(seen) or "not recorded in the cells"
 
 
 def sweep_section(name: str, results: Path, docs_dir: Path) -> str:
@@ -127,14 +131,14 @@ def stage0_section(root: Path) -> str:
         rows.append(
             f"| projection | linear CLIP → LLM, trained with the LLM on every other step (visual tokens in the "
             f"image slot) | answer loss {r['llm']['final_visual_loss']:.3f} | (in llm) |")
-    rows += [
+    rows.append(
         f"| clip | tiny CLIP ({r['clip']['params'] / 1e6:.2f}M), contrastive | image→text top-1 "
-        f"{r['clip']['image_to_text_acc']:.2f} (chance {r['clip']['chance_acc']:.3f}) | {t['clip']:.0f} s |",
-        f"| resnet50 | ResNet-50-shaped ({r['resnet50']['params'] / 1e6:.2f}M), crop classification | train acc "
-        f"{r['resnet50']['train_acc']:.2f} (majority {r['resnet50']['majority_acc']:.2f}) | {t['resnet50']:.0f} s |",
-        f"| vit_b | ViT-B-shaped ({r['vit_b']['params'] / 1e6:.2f}M), crop classification | train acc "
-        f"{r['vit_b']['train_acc']:.2f} (majority {r['vit_b']['majority_acc']:.2f}) | {t['vit_b']:.0f} s |",
-    ]
+        f"{r['clip']['image_to_text_acc']:.2f} (chance {r['clip']['chance_acc']:.3f}) | {t['clip']:.0f} s |")
+    shapes = {"resnet50": "ResNet-50-shaped", "vit_b": "ViT-B-shaped"}
+    for b, shape in shapes.items():   # stage 0 builds a backbone only for a sweep that names it
+        if b in r:
+            rows.append(f"| {b} | {shape} ({r[b]['params'] / 1e6:.2f}M), crop classification | train acc "
+                        f"{r[b]['train_acc']:.2f} (majority {r[b]['majority_acc']:.2f}) | {t[b]:.0f} s |")
     info = rec.get("run_info") or {}
     return ("## Stage 0 (`make artifacts`)\n\n"
             f"Recipe {rec['recipe']['version']}, rendering {t['render']:.0f} s, total {t['total']:.0f} s on "

@@ -299,7 +299,9 @@ def job_slots(jobs: int, cpus: int | None = None, gpus: list[str] | None = None,
     The thread count changes the order of floating-point sums, and a few hundred training steps
     amplify that into different metrics (measured at the tiny scale, seed 0: mIoU 11.1 with 2
     threads, 10.6 with 1): a sweep reruns to the same numbers with the same ``--jobs`` on the same
-    machine, and ``cell.json`` records each cell's ``threads``. On a 2-core machine two cells at a
+    machine, and ``cell.json`` records each cell's ``threads``. At the smoke and tiny scales the
+    kernel pin (``hilmd.machine``) sets ``OMP_NUM_THREADS`` already, so every job keeps the pin's 2
+    threads (the same numbers whatever ``--jobs``). On a 2-core machine two cells at a
     time finish about 10 % sooner than one at a time; on GPU nodes (a cell per GPU) it is the
     way to use them all.
     """
