@@ -24,7 +24,8 @@ What this CLI adds to Lightning's:
   AdamW and schedule are the paper's); torch threads = the cores the loader's workers leave;
 * a command composing ``configs/scale/smoke.yaml`` or ``tiny.yaml`` runs under the kernel pin
   (``hilmd.machine``: ATen / MKL / oneDNN at AVX2, 2 threads; ``python -m hilmd.cli`` restarts itself
-  once with it, ``HILMD_KERNEL_PIN=off`` turns it off), and ``run_info.json`` records the machine;
+  once with it, ``HILMD_KERNEL_PIN=off`` turns it off; a resume or test on a run's own config takes
+  the pin that run recorded), and ``run_info.json`` records the machine;
 * ``--test_after_fit=true`` tests the final weights in the same process after ``fit`` (one process
   start per sweep cell);
 * with ``--ckpt_path``, the command line's model settings win over the checkpoint's saved
@@ -48,9 +49,9 @@ setup_environment()
 if __name__ == "__main__":   # `python -m hilmd.cli` at a smoke / tiny scale: restart once with the kernel pin
     import sys
 
-    from hilmd.machine import reexec_pinned, scale_of_argv
+    from hilmd.machine import cli_env, reexec_pinned, scale_of_argv
 
-    reexec_pinned(scale_of_argv(sys.argv[1:]), "hilmd.cli")
+    reexec_pinned(scale_of_argv(sys.argv[1:]), "hilmd.cli", env=cli_env(sys.argv[1:]))
 
 from lightning.pytorch import Callback, LightningModule, Trainer  # noqa: E402
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint  # noqa: E402

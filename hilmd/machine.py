@@ -17,7 +17,9 @@ they initialise, so it must be in the environment *before* the process imports t
 
 so that a smoke or tiny run gives the same numbers on any x86-64 CPU with AVX2 (the pinned class).
 The project sets it for ``smoke`` and ``tiny`` runs (``PINNED_SCALES``) at its entry points:
-``python -m hilmd.cli`` (when a ``configs/scale/{smoke,tiny}*.yaml`` is composed), ``python -m
+``python -m hilmd.cli`` (when a ``configs/scale/{smoke,tiny}*.yaml`` is composed; a command on a
+run's own ``config.yaml`` or checkpoint -- a resume, a test of a trained run -- takes the pin that
+run recorded, ``recorded_pin``), ``python -m
 hilmd.sweep run --scale smoke|tiny`` (its stage 0 and every cell) and ``python -m hilmd.artifacts``
 re-execute themselves once with the pin added (``reexec_pinned``), before torch is imported; a cell
 the sweep runner starts gets it in its environment (``pinned_env``). A variable already set by the
@@ -34,6 +36,7 @@ the class of machines a record's numbers hold on, which the tables print.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import re
@@ -98,17 +101,60 @@ def scale_option(argv: Sequence[str], default: str = "tiny") -> str:
     return scale
 
 
-def reexec_pinned(scale: str | None, module: str, argv: Sequence[str] | None = None) -> None:
-    """Re-execute ``python -m module argv`` once with the kernel pin when ``scale`` is pinned and the
-    environment lacks part of it (the libraries read it at start-up only). Returns when nothing is to
-    be done; otherwise does not return. Call it before importing torch (it works after too, at the
-    cost of the import)."""
-    env = pinned_env(scale)
+def recorded_pin(argv: Sequence[str]) -> dict[str, str] | None:
+    """The pin variables of the run a command line continues or evaluates: the ``run_info.json`` beside
+    a ``--config`` file or a ``--ckpt_path`` (or one folder up: ``<run>/checkpoints/last.ckpt``), as
+    its ``hardware`` recorded them (``{}``: that run had none); None when no such record is found.
+    A resume then runs the kernels the interrupted run ran (its bit-identity needs them), whatever the
+    command line says of the scale."""
+    args = list(argv)
+    paths = []
+    for i, a in enumerate(args):
+        for opt in ("--config", "--ckpt_path"):
+            if a.startswith(opt + "="):
+                paths.append(a.split("=", 1)[1])
+            elif a == opt and i + 1 < len(args):
+                paths.append(args[i + 1])
+    for value in paths:
+        here = Path(value).parent
+        for folder in (here, here.parent):
+            info = folder / "run_info.json"
+            if info.is_file():
+                try:
+                    pin = (json.loads(info.read_text()).get("hardware") or {}).get("kernel_pin") or {}
+                except (OSError, ValueError):
+                    continue
+                return {k: v for k, v in (pin.get("variables") or {}).items() if k in KERNEL_PIN and v is not None}
+    return None
+
+
+def cli_env(argv: Sequence[str], env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment ``python -m hilmd.cli argv`` should run in: the recorded pin of the run it
+    continues (``recorded_pin``), else the pin of the scale it composes (``pinned_env``); a variable
+    already set in ``env`` wins, and ``HILMD_KERNEL_PIN=off`` adds nothing."""
+    base = dict(os.environ if env is None else env)
+    recorded = recorded_pin(argv)
+    if recorded is None:
+        return pinned_env(scale_of_argv(argv), base)
+    if pin_enabled(base):
+        for key, value in recorded.items():
+            base.setdefault(key, value)
+    return base
+
+
+def reexec_pinned(scale: str | None, module: str, argv: Sequence[str] | None = None,
+                  env: Mapping[str, str] | None = None) -> None:
+    """Re-execute ``python -m module argv`` once with the kernel pin when ``scale`` is pinned (or with
+    ``env``, when given) and the environment lacks part of it (the libraries read it at start-up
+    only). Returns when nothing is to be done; otherwise does not return. Call it before importing
+    torch (it works after too, at the cost of the import)."""
+    env = pinned_env(scale) if env is None else dict(env)
     if env == dict(os.environ) or os.environ.get(_REEXEC_MARK):
         return
     env[_REEXEC_MARK] = "1"
     argv = sys.argv[1:] if argv is None else list(argv)
-    print(f"[hilmd] scale {scale}: kernel pin {pin_text(env)} (HILMD_KERNEL_PIN=off: none); restarting",
+    print(f"[hilmd] {'scale ' + scale if scale else 'the run it continues'}: kernel pin {pin_text(env)} "
+          "(HILMD_KERNEL_PIN=off: none); restarting",
           file=sys.stderr, flush=True)
     sys.stdout.flush()
     os.execve(sys.executable, [sys.executable, "-m", module, *argv], env)
@@ -207,6 +253,4 @@ def machine_class(rec: Mapping | None) -> str:
 
 
 if __name__ == "__main__":   # `python -m hilmd.machine`: this process's record, as JSON
-    import json
-
     print(json.dumps(machine_record(), indent=1))

@@ -120,3 +120,24 @@ def test_the_cli_at_smoke_scale_restarts_under_the_pin(entry, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "[hilmd] scale smoke: kernel pin ATEN_CPU_CAPABILITY=avx2" in out.stderr
     assert "class_path: hilmd.model.HiLMD" in out.stdout
+
+
+def test_a_resume_takes_the_pin_its_run_recorded(tmp_path):
+    """``fit --config <run>/config.yaml --ckpt_path <run>/checkpoints/last.ckpt`` composes no scale file:
+    it runs under the pin the interrupted run recorded in its run_info.json (or none, if it had none)."""
+    from hilmd.machine import cli_env, recorded_pin
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.yaml").write_text("{}\n")
+    resume = ["fit", "--config", str(run / "config.yaml"), "--ckpt_path", str(run / "checkpoints" / "last.ckpt")]
+    assert recorded_pin(resume) is None and cli_env(resume, {}) == {}   # no record: the scale rule (none here)
+    (run / "run_info.json").write_text(json.dumps({"hardware": {"kernel_pin": {"variables": KERNEL_PIN}}}))
+    assert recorded_pin(resume) == KERNEL_PIN and cli_env(resume, {}) == KERNEL_PIN
+    assert cli_env([f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}"], {}) == KERNEL_PIN
+    assert cli_env(resume, {"HILMD_KERNEL_PIN": "off"}) == {"HILMD_KERNEL_PIN": "off"}
+    unpinned = {k: None for k in KERNEL_PIN}
+    (run / "run_info.json").write_text(json.dumps({"hardware": {"kernel_pin": {"variables": unpinned}}}))
+    # the run had no pin: its resume has none, even beside a tiny scale file
+    assert cli_env([*resume, "--config", "configs/scale/tiny.yaml"], {}) == {}
+    assert cli_env(["fit", "--config", "configs/scale/tiny.yaml"], {}) == KERNEL_PIN
