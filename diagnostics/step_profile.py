@@ -26,7 +26,8 @@ Printed and (``--json``) written:
 * the machine's own fp32 rates measured in the same process right after: a 1024³ matmul and a 3×3
   convolution (best of a few runs, G MAC/s), the step's rate (total MACs over the median step's
   forward + backward time) and its fraction of the machine's peak (the larger of the two rates); the
-  step's process CPU time too (all threads; a shared machine moves it less than the wall time).
+  step's process CPU time too, and the fraction of peak per CPU second (all threads; a shared machine
+  moves it less than the wall time, but more than one thread's spinning waits count in it).
 
 The kernels are the process's: run it under the kernel pin (``hilmd.machine``) to time what a pinned
 cell runs; the record says which (``machine``).
@@ -134,15 +135,17 @@ class ForwardTimer:
             h.remove()
 
 
-def best_rate(fn, macs: int, repeats: int = 5) -> float:
-    """G MAC/s of ``fn`` (``macs`` multiply-adds a call): the best of ``repeats`` after a warm-up."""
+def best_rate(fn, macs: int, repeats: int = 5) -> tuple[float, float]:
+    """G MAC/s of ``fn`` (``macs`` multiply-adds a call), the best of ``repeats`` after a warm-up: per
+    wall second, and per process CPU second."""
     fn()
-    best = float("inf")
+    best = best_cpu = float("inf")
     for _ in range(repeats):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         fn()
         best = min(best, time.perf_counter() - t)
-    return macs / best / 1e9
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return macs / best / 1e9, macs / max(best_cpu, 1e-9) / 1e9
 
 
 def machine_rates(size: int = 1024) -> dict:
@@ -151,9 +154,10 @@ def machine_rates(size: int = 1024) -> dict:
     a, b = torch.randn(size, size, generator=g), torch.randn(size, size, generator=g)
     x, w = torch.randn(8, 64, 56, 56, generator=g), torch.randn(64, 64, 3, 3, generator=g)
     with torch.no_grad():
-        mm = best_rate(lambda: a @ b, size**3)
-        conv = best_rate(lambda: torch.nn.functional.conv2d(x, w, padding=1), 8 * 64 * 56 * 56 * 64 * 9)
-    return {"matmul_gmacs": mm, "conv_gmacs": conv, "matmul_size": size,
+        mm, mm_cpu = best_rate(lambda: a @ b, size**3)
+        conv, conv_cpu = best_rate(lambda: torch.nn.functional.conv2d(x, w, padding=1), 8 * 64 * 56 * 56 * 64 * 9)
+    return {"matmul_gmacs": mm, "conv_gmacs": conv, "matmul_gmacs_per_cpu_s": mm_cpu, "conv_gmacs_per_cpu_s": conv_cpu,
+            "matmul_size": size,
             "conv_shape": "8x64x56x56 * 64x64x3x3 (padding 1)"}
 
 
@@ -210,6 +214,10 @@ def profile(scale: str = "tiny", steps: int = 5, video: bool = False) -> dict:
         "rates": rates,
         "step_gmacs": step_rate,
         "fraction_of_peak": step_rate / peak,
+        # the same per process CPU second (a shared machine: what the process got, not the wall clock;
+        # with more than one thread, OpenMP's waiting threads spin and count too)
+        "fraction_of_peak_cpu": (total / statistics.median(cpu) / 1e9)
+        / max(rates["matmul_gmacs_per_cpu_s"], rates["conv_gmacs_per_cpu_s"]),
     }
 
 
@@ -233,7 +241,10 @@ def show(rec: dict) -> str:
               f"{rec['step_s']['min']:.3f}) = {rec['step_gmacs']:.3g} G MAC/s; process CPU time "
               f"{rec['step_cpu_s']['median']:.3f} s (min {rec['step_cpu_s']['min']:.3f})",
               f"machine, same process: fp32 matmul {r['matmul_size']}³ {r['matmul_gmacs']:.1f} G MAC/s, conv 3×3 "
-              f"{r['conv_gmacs']:.1f} G MAC/s -> the step runs at {100 * rec['fraction_of_peak']:.3g} % of the peak"]
+              f"{r['conv_gmacs']:.1f} G MAC/s -> the step runs at {100 * rec['fraction_of_peak']:.3g} % of the peak",
+              f"per process CPU second: matmul {r['matmul_gmacs_per_cpu_s']:.1f}, conv {r['conv_gmacs_per_cpu_s']:.1f}, "
+              f"the step {m['total'] / g / rec['step_cpu_s']['median']:.3g} G MAC -> "
+              f"{100 * rec['fraction_of_peak_cpu']:.3g} % of the peak"]
     return "\n".join(lines)
 
 

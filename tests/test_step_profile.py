@@ -22,6 +22,7 @@ def test_step_profile_figures_are_consistent(tmp_path, capsys):
     assert rec["step_gmacs"] == rec["macs"]["total"] / rec["step_s"]["median"] / 1e9
     peak = max(rec["rates"]["matmul_gmacs"], rec["rates"]["conv_gmacs"])
     assert math.isclose(rec["fraction_of_peak"], rec["step_gmacs"] / peak) and 0 < rec["fraction_of_peak"] <= 1
+    assert rec["fraction_of_peak_cpu"] > 0
     assert all(p["forward_s"] > 0 for name, p in parts.items() if name != "other")
     assert rec["batch_size"] == 4 and rec["machine"]["torch"]["cpu_capability"]
     assert f"{100 * rec['fraction_of_peak']:.3g} % of the peak" in printed and "fp32 matmul 1024³" in printed
