@@ -453,16 +453,20 @@ def test_one_seed_table_reads_within_the_seed_spread_of_trends():
     assert (o["miou"]["apart"], o["miou"]["pairs"]) == (2, 6)
     # B4 50 51 52 53 against the paper's 55.4 55.6 56.3 56.2: every pair 1+ apart > 0.75 -> tau's own verdict
     assert o["bleu4"]["verdict"] == "mostly agrees" and o["bleu4"]["inside"] == 0
-    assert o["avg"]["spread_kind"] is None and o["avg"]["verdict"] != "within the seed spread"   # no spread known
+    # AVG (the mean of B4 and mIoU): at most the mean of their spreads, (0.75 + 1.35) / 2
+    assert o["avg"]["spread"] == pytest.approx(1.05) and "an upper bound" in o["avg"]["spread_source"]
     md = to_markdown(table)
     assert "| mIoU | 4 | +0.00 | 1.35¹ | 2 of 6 | within the seed spread |" in md
-    assert "| AVG | 4 |" in md and "| unknown | – |" in md
+    assert "| AVG | 4 |" in md and "1.05²" in md
     assert "as recorded in docs/results.md" in md
+    no_cider = build_table(load_sweep(ROOT / "sweeps" / "trends.yaml"), {}, "tiny", spread={"values": {"miou": 1.0}})
+    assert all(o["spread_kind"] is None for o in no_cider["ordering"])   # no rows: nothing judged
     far = build_table(sweep, _adapters([11.3, 10.1, 8.2, 6.3]), "tiny")
     assert {x["key"]: x["verdict"] for x in far["ordering"]}["miou"] == "disagrees"
     # smoke has no recorded spread: nothing is judged
     smoke = build_table(sweep, _adapters([10.3, 8.7, 10.0, 10.4]), "smoke")
     assert {x["key"]: x["verdict"] for x in smoke["ordering"]}["miou"] == "no agreement"
+    assert "| mIoU | 4 | +0.00 | unknown | – | no agreement |" in to_markdown(smoke)
 
 
 def test_seeded_table_uses_its_own_seeds():

@@ -327,6 +327,13 @@ def _against_spread(counted: list[dict], key: str, spread: dict | None) -> dict:
     elif spread and spread.get("values", {}).get(key) is not None:
         shown = float(spread["values"][key])
         spreads, kind, source = [shown] * len(counted), spread.get("kind", "reference"), spread.get("source")
+    elif spread and key in DERIVED and all(spread.get("values", {}).get(k) is not None for k in DERIVED[key]):
+        # a mean of metrics (AVG): its std is at most the mean of theirs -- an upper bound, so no pair
+        # reads as apart that is not
+        shown = sum(float(spread["values"][k]) for k in DERIVED[key]) / len(DERIVED[key])
+        spreads, kind = [shown] * len(counted), spread.get("kind", "reference")
+        source = (f"{spread.get('source')}; for {key}, the mean of {' and '.join(DERIVED[key])}'s "
+                  "(an upper bound of its own)")
     else:
         return none
     paper = [_num(e["values"][key]["paper"]) for e in counted]
