@@ -264,3 +264,10 @@
   original: "    return \" | \".join(seen) or \"not recorded in the cells\""
   replacement: "    import platform\n    return platform.platform()"
   tests: [tests/test_report.py]
+
+- id: resume-ignores-the-recorded-pin
+  why: a resume from the run's own config.yaml (no scale file on its command line) runs without the pin its run had
+  file: hilmd/machine.py
+  original: "    recorded = recorded_pin(argv)\n"
+  replacement: "    recorded = None\n"
+  tests: [tests/test_machine.py, tests/test_resume_cli.py]
