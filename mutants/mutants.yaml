@@ -356,3 +356,73 @@
     pos = torch.cat([pos, rest[None].expand(3, -1, -1)], dim=2)
             return index[None].expand(3, -1, -1)
   tests: [tests/test_base_qwen2_5_vl.py]
+
+- id: spread-pair-takes-the-smaller
+  why: a pair of rows is judged against the smaller of its two seed spreads (pairs read as apart that are not)
+  file: hilmd/sweeps/stats.py
+  original: "if abs(gap) > max(float(spreads[i]), float(spreads[j])):"
+  replacement: "if abs(gap) > min(float(spreads[i]), float(spreads[j])):"
+  tests: [tests/test_sweep_render.py]
+
+- id: tau-inside-the-spread-keeps-its-verdict
+  why: a tau whose sign the seed spread does not settle still reads "agrees" / "no agreement"
+  file: hilmd/sweeps/render.py
+  original: "if tau is not None and against.get(\"inside\") and against.get(\"settled\") is None:"
+  replacement: "if False:"
+  tests: [tests/test_sweep_render.py]
+
+- id: pin-for-every-scale
+  why: the kernel pin is set for the paper scale too (its GPUs and bf16 are not the tiny scale's class)
+  file: hilmd/machine.py
+  original: "if scale in PINNED_SCALES and pin_enabled(out):"
+  replacement: "if pin_enabled(out):"
+  tests: [tests/test_machine.py]
+
+- id: pin-overrides-the-users-threads
+  why: the pin replaces a thread count the user set
+  file: hilmd/machine.py
+  original: "            out.setdefault(key, value)"
+  replacement: "            out[key] = value"
+  tests: [tests/test_machine.py]
+
+- id: machine-class-trusts-the-variables
+  why: a record with the pin's variables but other kernels in use (AVX512) is named the pinned class
+  file: hilmd/machine.py
+  original: "if pin.get(\"complete\") and capability in (None, \"AVX2\"):"
+  replacement: "if pin.get(\"complete\"):"
+  tests: [tests/test_machine.py]
+
+- id: step-profile-parts-not-found
+  why: the per-part counts look the parts up without the root module's name (every part reads 0)
+  file: diagnostics/step_profile.py
+  original: "parts = {name: mods.get(f\"{root}.{name}\", 0) for name in parts_of(model)}"
+  replacement: "parts = {name: mods.get(name, 0) for name in parts_of(model)}"
+  tests: [tests/test_step_profile.py]
+
+- id: step-profile-peak-is-the-slower-rate
+  why: the fraction of peak divides by the slower of the machine's two rates
+  file: diagnostics/step_profile.py
+  original: "peak = max(rates[\"matmul_gmacs\"], rates[\"conv_gmacs\"])"
+  replacement: "peak = min(rates[\"matmul_gmacs\"], rates[\"conv_gmacs\"])"
+  tests: [tests/test_step_profile.py]
+
+- id: stage0-backbones-always-built
+  why: stage 0 trains both HRS backbones whatever the sweep names
+  file: hilmd/artifacts.py
+  original: "for b in BACKBONES if b in backbones)):"
+  replacement: "for b in BACKBONES)):"
+  tests: [tests/test_artifacts.py]
+
+- id: report-machine-of-the-reporter
+  why: the report names the machine it runs on, not the one the cells ran on
+  file: hilmd/sweeps/report.py
+  original: "    return \" | \".join(seen) or \"not recorded in the cells\""
+  replacement: "    import platform\n    return platform.platform()"
+  tests: [tests/test_report.py]
+
+- id: resume-ignores-the-recorded-pin
+  why: a resume from the run's own config.yaml (no scale file on its command line) runs without the pin its run had
+  file: hilmd/machine.py
+  original: "    recorded = recorded_pin(argv)\n"
+  replacement: "    recorded = None\n"
+  tests: [tests/test_machine.py, tests/test_resume_cli.py]
