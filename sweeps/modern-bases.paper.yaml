@@ -3,6 +3,7 @@
 # help a base that already sees 1000² natively, and at what cost against that base's own
 # high-resolution path? Rows: LLaVA-1.5 (336², last frame), + ST-Adapters (5 frames), + SPS (1000²
 # HR frame); Qwen2.5-VL at 448², at 448² + SPS, at its native 1000² (its own high-resolution path).
+kind: table   # a table of our own, not one the paper prints (no paper column)
 table: modern-bases
 caption: "HiLM-D's spatial perception stream on LLaVA-1.5 and Qwen2.5-VL, each loaded as shipped (not in the paper)."
 paper_column: false
