@@ -28,11 +28,22 @@ dict stay untouched:
   window-ordered tokens are scattered into a dense T x H x W grid per clip, convolved over time and
   gathered back into window order (:class:`PackedSTAdapter`). The table's Qwen rows leave it off
   (the base's own temporal path, as shipped); it exists so that the "+ST" question can be asked.
+  Why the window order matters at all: Qwen's windows never cross a temporal patch and order every
+  patch alike, so HiLM-D's kernel (3, 1, 1) alone would survive a wrong spatial order; a kernel with
+  spatial extent would not (both are tested).
 * With every alpha = 0 (and ST-Adapters at their zero initialisation) the visual tokens and the
   logits equal transformers' own ``Qwen2_5_VLForConditionalGeneration`` forward exactly
-  (``tests/test_qwen2_5_vl.py``).
-* The LLM reads the visual tokens at the ``<|video_pad|>`` placeholders with mRoPE positions from
-  the model's own ``get_rope_index`` (:meth:`QwenBase.position_ids`).
+  (``tests/test_qwen2_5_vl.py``, and through ``HiLMD`` in ``tests/test_base_qwen2_5_vl.py``).
+* The LLM (:class:`QwenLanguageModel`) reads the visual tokens at HiLM-D's placeholders (an added
+  ``<image>`` token where Qwen's processor writes ``<|video_pad|>``: the embeddings there are replaced
+  by the visual tokens either way) with mRoPE positions from the model's own ``get_rope_index``.
+
+As registry entries (``llm.kind`` / ``vision.kind: qwen2_5_vl``, ``projection.type:
+qwen2_5_vl_merger``, ``prompt.template: qwen2_5_vl``): the LLM kind does the one ``from_pretrained``
+and hands the tower (merger replaced by :class:`GroupTokens`) and the merger over (``bases.Release``);
+the vision kind brings its own stream (:class:`QwenVisionStream`, ``VisionTower.stream``). Random
+(smoke / tiny): ``llm.config`` is the release's config as a dict (``text_config``, ``vision_config``);
+the scale's tokenizer gets Qwen's chat / vision tokens added.
 """
 
 from __future__ import annotations
