@@ -30,15 +30,15 @@ rows:
     paper: {resolution: "336 x 336 + 1000 x 1000"}
   - label: Qwen2.5-VL 448
     group: Qwen2.5-VL
-    cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-448.yaml}
+    run: false   # until the Qwen kinds register (h-qwen): cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-448.yaml}
     paper: {resolution: "448 x 448"}
   - label: Qwen2.5-VL 448 + SPS
     group: Qwen2.5-VL
-    cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-448-sps.yaml}
+    run: false   # until the Qwen kinds register (h-qwen): cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-448-sps.yaml}
     paper: {resolution: "448 x 448 + 1000 x 1000"}
   - label: Qwen2.5-VL native
     group: Qwen2.5-VL
-    cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-native.yaml}
+    run: false   # until the Qwen kinds register (h-qwen): cell: {config: sweeps/rows/modern-bases/qwen2_5_vl-native.yaml}
     paper: {resolution: "1000 x 1000 (1008)"}
 scale_values:
   # Smoke: random releases built from config dicts (no hub), at the smoke scale's sizes; tiny: the

@@ -17,9 +17,9 @@ parameters:
       - sweeps/rows/modern-bases/llava15.yaml
       - sweeps/rows/modern-bases/llava15-st.yaml
       - sweeps/rows/modern-bases/llava15-sps.yaml
-      - sweeps/rows/modern-bases/qwen2_5_vl-448.yaml
-      - sweeps/rows/modern-bases/qwen2_5_vl-448-sps.yaml
-      - sweeps/rows/modern-bases/qwen2_5_vl-native.yaml
+      # the Qwen2.5-VL rows (the paper file's, row files ready) join the grid with their kinds
+      # (branch h-qwen): sweeps/rows/modern-bases/qwen2_5_vl-448.yaml, qwen2_5_vl-448-sps.yaml,
+      # qwen2_5_vl-native.yaml
 command:
   - ${env}
   - python
