@@ -243,3 +243,10 @@
   original: "        l1.weight[c:2 * c] = -eye\n"
   replacement: "        l1.weight[c:2 * c] = 0\n"
   tests: [tests/test_base_llava.py]
+
+- id: llava-release-expectation-unchecked
+  why: "llm.config beside a LLaVA folder (what the row expects of the release) is not checked: another release loads silently"
+  file: hilmd/model/bases/llava.py
+  original: "        expect_config(folder, LlavaConfig.from_pretrained(folder).to_dict(), s.config or {})\n"
+  replacement: "        pass\n"
+  tests: [tests/test_base_llava.py]

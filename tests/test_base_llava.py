@@ -44,12 +44,14 @@ def release(tmp_path_factory):
 
 def llava_model(folder: str, num_frames: int = 3, st_adapter: bool = False, p_blocks=(0, 2), **over) -> HiLMD:
     torch.manual_seed(0)
-    s = tiny_settings(
+    groups = dict(
         vision={"kind": "llava", "pretrained": None, "pool_tokens": None, "st_adapter": st_adapter,
                 "num_frames": num_frames},
         spatial={"p_adapter_blocks": list(p_blocks)}, projection={"type": "llava_mlp"},
-        llm={"kind": "llava", "pretrained": folder, "config": None}, prompt={"template": "llava15"}, **over)
-    return HiLMD(**s).eval()
+        llm={"kind": "llava", "pretrained": folder, "config": None}, prompt={"template": "llava15"})
+    for group, values in over.items():
+        groups[group] = {**groups.get(group, {}), **values}
+    return HiLMD(**tiny_settings(**groups)).eval()
 
 
 def reference(folder: str):
@@ -272,3 +274,14 @@ def test_stage0_llava_too_narrow_for_the_exact_projector_says_so(tmp_path):
     cfg = LlavaConfig(text_config={**TEXT}, vision_config={**VISION})
     with pytest.raises(ValueError, match="2 x 32 <= 32"):
         llava_projector(torch.zeros(32, 32), torch.zeros(32), LlavaMultiModalProjector(cfg))
+
+
+def test_llm_config_beside_the_folder_is_what_the_row_expects(release):
+    """The rows name the release they expect (model_type, feature selection): another folder is refused."""
+    ok = llava_model(release, llm={"kind": "llava", "pretrained": release,
+                                   "config": {"model_type": "llava", "vision_feature_layer": -2}})
+    assert ok.vision.vit.feature_layer == -2
+    with pytest.raises(ValueError, match="vision_feature_layer = -2, llm.config expects -1"):
+        llava_model(release, llm={"kind": "llava", "pretrained": release, "config": {"vision_feature_layer": -1}})
+    with pytest.raises(ValueError, match=r"llm.config.vision_config expects 336"):
+        llava_model(release, llm={"kind": "llava", "pretrained": release, "config": {"vision_config": {"image_size": 336}}})
