@@ -426,3 +426,10 @@
   original: "    recorded = recorded_pin(argv)\n"
   replacement: "    recorded = None\n"
   tests: [tests/test_machine.py, tests/test_resume_cli.py]
+
+- id: llava-release-expectation-unchecked
+  why: "llm.config beside a LLaVA folder (what the row expects of the release) is not checked: another release loads silently"
+  file: hilmd/model/bases/llava.py
+  original: "        expect_config(folder, LlavaConfig.from_pretrained(folder).to_dict(), s.config or {})\n"
+  replacement: "        pass\n"
+  tests: [tests/test_base_llava.py]
