@@ -16,26 +16,9 @@ its key.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
-
-class ConfigError(ValueError):
-    """A setting the run cannot start with; the message names its key."""
-
-
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def check_range(key: str, value, low: float, *, strict: bool = False, optional: bool = False) -> None:
-    """``key`` (e.g. ``optim.lr_mllm``) holds a finite number >= low (> low when ``strict``); null too
-    when ``optional`` (the string "None", jsonargparse's reading of ``null`` on a command line, as well)."""
-    if optional and value in (None, "None"):
-        return
-    if not _number(value) or not math.isfinite(value) or (value <= low if strict else value < low):
-        bound = f"> {low:g}" if strict else f">= {low:g}"
-        raise ConfigError(f"{key} must be a finite number {bound}{' or null' if optional else ''}, got {value!r}")
+from hilmd.ranges import ConfigError, _number, check_range  # noqa: F401 (importable here as before)
 
 
 def _plain(value):
@@ -45,14 +28,22 @@ def _plain(value):
     return value
 
 
+def _projection_reads(groups: dict) -> tuple[str, ...]:
+    """The path settings the chosen ``projection.type`` reads (its spec's ``reads``, as ``build_model``)."""
+    from hilmd.model.projection import PROJECTIONS
+
+    kind = groups["projection"].get("type", "linear")
+    return PROJECTIONS.get(kind).reads if kind in PROJECTIONS else ()
+
+
 # the model's weights paths: (group, field, read when) -- a path a setting does not read is not checked
 _WEIGHT_PATHS = (
     ("vision", "pretrained", lambda s: True),
     ("spatial", "pretrained", lambda s: s["spatial"].get("enabled", True)),
-    ("projection", "pretrained", lambda s: True),
-    ("projection", "proj_pretrained", lambda s: True),
+    ("projection", "pretrained", lambda s: "pretrained" in _projection_reads(s)),
+    ("projection", "proj_pretrained", lambda s: "proj_pretrained" in _projection_reads(s)),
     ("projection", "instruct_pretrained", lambda s: s["projection"].get("instruction_aware", False)),
-    ("projection", "video_pretrained", lambda s: s["projection"].get("type") == "video_qformer"),
+    ("projection", "video_pretrained", lambda s: "video_pretrained" in _projection_reads(s)),
     ("llm", "pretrained", lambda s: True),
     ("llm", "tokenizer", lambda s: True),
 )
@@ -128,11 +119,18 @@ def _geometry(config: dict | None, pretrained: str | None, defaults) -> tuple[in
     return image, patch
 
 
-def _vision_defaults(kind: str):
-    import transformers
+def _config_defaults(reader):
+    """An instance of the transformers config class a spec's ``config`` reader names (None for a
+    reader of plain keys, or none): the defaults of a tower / backbone built from a partial dict."""
+    if reader is None or reader.keys is not None:
+        return None
+    return reader.load()()
 
-    cls = {"clip": "CLIPVisionConfig", "blip2": "Blip2VisionConfig"}.get(kind)
-    return getattr(transformers, cls)() if cls else None
+
+def _vision_defaults(kind: str):
+    from hilmd.model.vision import VISION_TOWERS
+
+    return _config_defaults(VISION_TOWERS.get(kind).config) if kind in VISION_TOWERS else None
 
 
 def check_sizes(groups: dict, data: dict, model_prefix: str = "model.init_args.",
@@ -152,14 +150,17 @@ def check_sizes(groups: dict, data: dict, model_prefix: str = "model.init_args."
                 f"{model_prefix}vision.input_size={video_size} to run it at the data's size "
                 f"(position embeddings interpolated), or the data's video_size to {runs_at}")
     hr_size = data.get("hr_size")
-    if hr_size is not None and s.get("enabled", True) and s.get("encoder") in ("vit_b", "vit_l"):
-        from transformers import ViTConfig
+    encoder = s.get("encoder", "hrs_resnet")
+    if hr_size is not None and s.get("enabled", True):
+        # a backbone whose config has a patch (a ViT's) drops the pixels past the last whole patch
+        from hilmd.model.hrs_encoder import BACKBONES
 
-        _, patch = _geometry(s.get("config"), s.get("pretrained"), ViTConfig)
+        reader = BACKBONES.get(encoder).config if encoder in BACKBONES else None
+        _, patch = _geometry(s.get("config"), s.get("pretrained"), lambda: _config_defaults(reader))
         if patch and int(hr_size) % int(patch):
             raise ConfigError(
                 f"{data_prefix}hr_size={hr_size} is not a multiple of the HRS encoder's patch {patch} "
-                f"({model_prefix}spatial.encoder={s['encoder']}): its last {int(hr_size) % int(patch)} pixel "
+                f"({model_prefix}spatial.encoder={encoder}): its last {int(hr_size) % int(patch)} pixel "
                 f"rows and columns would be dropped; use a multiple of {patch}")
 
 

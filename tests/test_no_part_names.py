@@ -29,6 +29,15 @@ ALLOWED = {
         "the paper's parameter table: its frozen-parts row is the ResNet-50 model's",
     ("hilmd/sweeps/tune.py", 'args.scale != "none"'): "the scale overlay 'none', not an encoder",
     ("tests/test_artifacts.py", '"resnet50", "vit_b"'): "stage 0's artifact folders",
+    ("hilmd/artifacts.py", 'BACKBONES = ("resnet50", "vit_b")'): "stage 0's stand-in backbones (its artifact folders)",
+    ("hilmd/sweeps/report.py", '"resnet50": "ResNet-50-shaped"'): "stage 0's artifact folders (the report's stage-0 rows)",
+    ("tests/test_artifacts.py", 'built_backbones(out) == ("resnet50",)'): "stage 0's artifact folders",
+    ("tests/test_artifacts.py", 'rec["added"][0]["backbones"] == ["resnet50"]'): "stage 0's artifact folders",
+    ("tests/test_artifacts.py", """artifacts/tiny-v3/vit_b"}']) == ("vit_b",)"""): "stage 0's artifact folders",
+    ("tests/test_paper_options_output.py", 'for det in ("query_aware", "detr", "mlp")'):
+        "the paper's rows (Tables qdh / eachmodule) name these three heads and what each reads",
+    ("tests/test_paper_options_output.py", 'assert reads == {"query_aware": (True, True)'):
+        "the paper's rows (Tables qdh / eachmodule) name these three heads and what each reads",
 }
 
 

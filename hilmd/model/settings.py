@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from hilmd.config_check import check_range
+from hilmd.ranges import check_range
 from hilmd.text import DEFAULT_PROMPT, DEFAULT_TEMPLATE
 
 from . import bases  # noqa: F401  (the one-folder bases register their parts with the registries)
