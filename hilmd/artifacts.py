@@ -420,6 +420,9 @@ def build_llava15(root: Path) -> Path:
     from hilmd.model.vision import CLIP_MEAN, CLIP_STD
 
     out = root / "llava15"
+    # one seed before anything draws (the <image> row that resize_token_embeddings adds, LLaVA's init):
+    # the release is the same bytes whatever stage 0 trained before it in this process
+    torch.manual_seed(0)
     tower = CLIPVisionModel.from_pretrained(root / "clip_vision")
     llama = LlamaForCausalLM.from_pretrained(root / "llm")
     tokenizer = AutoTokenizer.from_pretrained(root / "llm")
@@ -429,11 +432,12 @@ def build_llava15(root: Path) -> Path:
     if llama.get_input_embeddings().num_embeddings <= image_id:
         llama.resize_token_embeddings(image_id + 1)
     proj = load_file(str(root / "projection" / "model.safetensors"))
-    vcfg = tower.config.to_dict()
-    cfg = LlavaConfig(text_config=llama.config.to_dict(), vision_config=vcfg, image_token_index=image_id,
+    # the parts' configs without where they were read from (a folder's path is no part of the release)
+    vcfg = {k: v for k, v in tower.config.to_dict().items() if k != "_name_or_path"}
+    tcfg = {k: v for k, v in llama.config.to_dict().items() if k != "_name_or_path"}
+    cfg = LlavaConfig(text_config=tcfg, vision_config=vcfg, image_token_index=image_id,
                       vision_feature_layer=-2, vision_feature_select_strategy="default", projector_hidden_act="gelu",
                       tie_word_embeddings=bool(llama.config.tie_word_embeddings))
-    torch.manual_seed(0)
     model = LlavaForConditionalGeneration(cfg)
     model.model.vision_tower.load_state_dict(tower.state_dict())
     model.model.language_model.load_state_dict(llama.model.state_dict())
