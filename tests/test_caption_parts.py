@@ -95,7 +95,7 @@ def test_benchmark_reads_a_run_s_own_test_split_and_groups_seeds(tmp_path, capsy
     bad = tmp_path / "bad-seed0-00"
     bad.mkdir()
     (bad / "test_predictions.json").write_text(json.dumps([{"caption": "x"}]))
-    with pytest.raises(ValueError, match=r"bad-seed0-00/test_predictions.json: prediction without an 'id'"):
+    with pytest.raises(ValueError, match=r"bad-seed0-00/test_predictions.json: prediction #0 has no 'id'"):
         bench.main([str(bad), "--references", str(rolisp / "test.json")])
 
 
