@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from hilmd.model import settings as S
+from hilmd.model.bases import BASES, base_part
 from hilmd.model.detector import DETECTORS, MLP, DetectorSpec, cxcywh_to_xyxy
 from hilmd.model.hidden import TOKENS
 from hilmd.model.hrs_encoder import BACKBONES, build_backbone
@@ -31,7 +32,17 @@ def test_settings_that_name_a_part_are_typed_by_its_live_registry(cls_name, fiel
 def test_every_registered_part_builds():
     """Each name of each registry builds a model (the smoke sizes), so no entry is dead: the names
     come from the registries, so a new entry is built here without a line of this test."""
-    for kind in VISION_TOWERS.names():
+    # a part of a one-folder base (LLaVA, Qwen2.5-VL) builds only with the base's other parts: each
+    # base is built whole from its spec's smoke release, and its parts are left out of the loops below
+    for base, spec in BASES.items():
+        m = tiny_model(**spec.settings())
+        assert m.vision.kind == spec.parts["vision"]["kind"], base
+        assert m.projection.num_tokens == m.num_visual_tokens, base
+
+    def alone(group, key, names):
+        return [n for n in names if base_part(group, key, n) is None]
+
+    for kind in alone("vision", "kind", VISION_TOWERS.names()):
         assert tiny_model(vision={"kind": kind}).vision.kind == kind
     for enc in BACKBONES.names():
         spec = BACKBONES.get(enc)
@@ -52,12 +63,12 @@ def test_every_registered_part_builds():
         m = tiny_model(detector={"type": det})
         assert (m.detector is None) == (DETECTORS.get(det).build is None)
         assert (m.text_processor.box_text is None) == (DETECTORS.get(det).box_text is None)
-    for ptype in PROJECTIONS.names():
+    for ptype in alone("projection", "type", PROJECTIONS.names()):
         m = tiny_model(projection={"type": ptype, "video_config": {"num_hidden_layers": 1, "num_attention_heads": 2,
                                                                    "intermediate_size": 32}},
                        vision={"video": True})
         assert m.projection.num_tokens == m.num_visual_tokens
-    for kind in LANGUAGE_MODELS.names():
+    for kind in alone("llm", "kind", LANGUAGE_MODELS.names()):
         assert tiny_model(llm={"kind": kind}).llm is not None
     for token in TOKENS.names():
         m = tiny_model(detector={"token": token})

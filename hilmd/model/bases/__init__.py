@@ -23,6 +23,6 @@ Bases: ``llava`` (``llava.py``), ``qwen2_5_vl`` (``qwen2_5_vl.py``: its own temp
 """
 
 from . import llava, qwen2_5_vl  # noqa: F401  (register the bases' parts)
-from .release import Release, require_release
+from .release import BASES, BaseSpec, Release, base_part, require_release
 
-__all__ = ["Release", "require_release"]
+__all__ = ["BASES", "BaseSpec", "Release", "base_part", "require_release"]

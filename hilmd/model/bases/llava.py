@@ -33,7 +33,7 @@ from ..llm import LANGUAGE_MODELS, LanguageModel, build_tokenizer
 from ..paths import local_path
 from ..projection import PROJECTIONS, ProjectionInputs
 from ..vision import VISION_TOWERS, VisionTower
-from .release import Release, require_release
+from .release import BASES, BaseSpec, Release, require_release
 
 BASE = "llava"
 IMAGE_TOKEN = "<image>"
@@ -201,3 +201,15 @@ def _llava_lm(s) -> LanguageModel:
                              cfg.vision_feature_select_strategy)
     lm.release = Release(BASE, source, cfg, {"vision": tower, "projection": model.model.multi_modal_projector.float()})
     return lm
+
+
+# the base as a whole (hilmd.model.bases.BASES): its parts, and a random release at the smoke sizes
+_SMOKE_TEXT = {"model_type": "llama", "hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 2,
+               "num_attention_heads": 2, "num_key_value_heads": 2, "max_position_embeddings": 512}
+_SMOKE_VISION = {"model_type": "clip_vision_model", "hidden_size": 32, "intermediate_size": 64,
+                 "num_hidden_layers": 4, "num_attention_heads": 2, "image_size": 32, "patch_size": 8}
+BASES.register(BASE, BaseSpec(
+    parts={"llm": {"kind": BASE}, "vision": {"kind": BASE}, "projection": {"type": "llava_mlp"},
+           "prompt": {"template": "llava15"}},
+    smoke={"llm": {"pretrained": None, "config": {"text_config": _SMOKE_TEXT, "vision_config": _SMOKE_VISION}},
+           "vision": {"pretrained": None, "pool_tokens": 4}}))

@@ -65,7 +65,7 @@ from ..paths import local_path
 from ..projection import PROJECTIONS, ProjectionInputs
 from ..st_adapter import STAdapter
 from ..vision import VISION_TOWERS, VisionTower
-from .release import Release, require_release
+from .release import BASES, BaseSpec, Release, require_release
 
 # Qwen2-VL / Qwen2.5-VL image and video processors normalise with OpenAI CLIP's statistics.
 QWEN_MEAN = (0.48145466, 0.4578275, 0.40821073)
@@ -748,3 +748,18 @@ def _qwen_lm(s) -> LanguageModel:
     lm = QwenLanguageModel(model, tokenizer, layout, s)
     lm.release = Release(BASE, source, model.config, {"vision": QwenTower(visual, layout), "projection": merger})
     return lm
+
+
+def _smoke_config() -> dict:
+    cfg = tiny_config()
+    cfg["text_config"].pop("vocab_size")   # the tokenizer's (hilmd's built-in one at the smoke scale)
+    return cfg
+
+
+# the base as a whole (hilmd.model.bases.BASES): its parts, and a random release at the smoke sizes
+BASES.register(BASE, BaseSpec(
+    parts={"llm": {"kind": BASE}, "vision": {"kind": BASE}, "projection": {"type": "qwen2_5_vl_merger"},
+           "prompt": {"template": "qwen2_5_vl"}},
+    smoke={"llm": {"pretrained": None, "config": _smoke_config()},
+           "vision": {"pretrained": None, "config": None, "pool_tokens": None, "st_adapter": False,
+                      "num_frames": 5, "input_size": 112}}))
