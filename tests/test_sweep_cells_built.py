@@ -16,6 +16,7 @@ import pytest
 
 from hilmd.model.llm import LANGUAGE_MODELS
 from hilmd.sweeps.spec import load_sweep, sweep_files
+from hilmd.text import chat_template
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,10 +79,19 @@ def _spatial_config_ok(model, value: dict) -> bool:
     return _shapes(model.spatial_encoder.backbone) == _shapes(ref)
 
 
+def _config_has(cfg, value: dict) -> bool:
+    """Every key of ``value`` in ``cfg`` with its value (a transformers config, or a dict in one; a dict
+    value is a sub-config or a dict field, which may hold more keys: transformers fills in rope_theta)."""
+    def get(k):
+        return cfg.get(k) if isinstance(cfg, dict) else (cfg.model_type if k == "model_type" else getattr(cfg, k))
+
+    return all(_config_has(get(k), v) if isinstance(v, dict) else get(k) == v
+               for k, v in value.items() if k != "vocab_size")
+
+
 def _llm_config_ok(model, value: dict) -> bool:
-    cfg = model.llm.model.config
-    return all((cfg.model_type if k == "model_type" else getattr(cfg, k)) == v for k, v in value.items()
-               if k != "vocab_size")
+    # a one-folder base: llm.config is the release's config (text_config, vision_config, its own keys)
+    return _config_has(model.llm.release_config or model.llm.model.config, value)
 
 
 def _llm_dtype_ok(model, value) -> bool:
@@ -112,7 +122,8 @@ def _p_adapters(model) -> dict:
 
 # key -> check(model, datamodule, value): True when the built objects show the value
 CHECKS = {
-    "model.init_args.spatial.num_p_adapters": lambda m, d, v: len(_p_adapters(m)) == v,
+    # (with the stream off nothing of it is built: a base config's count does not apply to its rows w/o SPS)
+    "model.init_args.spatial.num_p_adapters": lambda m, d, v: len(_p_adapters(m)) == (v if m.spatial_encoder else 0),
     "model.init_args.spatial.enabled": lambda m, d, v: (m.spatial_encoder is not None) == v,
     "model.init_args.spatial.alpha_gate": lambda m, d, v: bool(_p_adapters(m))
     and all((pa.alpha is not None) == v for pa in _p_adapters(m).values()),
@@ -131,15 +142,25 @@ CHECKS = {
         else bool(_llm_trainable(m)) and all("lora_" in n or n.startswith("llm.added.") for n in _llm_trainable(m))
     ),
     "model.init_args.loss.mode": lambda m, d, v: _loss_mode_ok(m, v),
-    "model.init_args.vision.st_adapter": lambda m, d, v: (m.vision.st_adapters is not None) == v,
+    "model.init_args.vision.st_adapter": lambda m, d, v: bool(m.vision.st_adapters) == v,   # None or empty: off
     "model.init_args.vision.input_size": lambda m, d, v: m.vision.image_size == v,
+    "model.init_args.vision.kind": lambda m, d, v: m.vision.kind == v,
+    # the base's projector became the model's: its tokens are the placeholders the prompt holds
+    "model.init_args.projection.type": lambda m, d, v: m.settings["projection"].type == v
+    and m.projection.num_tokens == m.num_visual_tokens == m.text_processor.num_visual_tokens,
+    # the chat template the text side writes the prompt with (and whose answer end closes the answer)
+    "model.init_args.prompt.template": lambda m, d, v: m.text_processor.template == chat_template(v).text
+    and (chat_template(v).answer_end is None
+         or m.text_processor.eos_token_id == m.text_processor.tokenizer.convert_tokens_to_ids(chat_template(v).answer_end)),
     "data.init_args.hr_frame": lambda m, d, v: d.loader.hr_frame == v,
     "data.init_args.hr_size": lambda m, d, v: d.loader.hr_size == v,
     "data.init_args.num_hr_frames": lambda m, d, v: d.loader.num_hr_frames == v,
     "data.init_args.video_size": lambda m, d, v: d.loader.video_size == v and m.vision.image_size == v,
 }
 # weights paths the tiny / paper rows set and smoke resets to null: nothing to see but the setting
-SETTING_ONLY = {"model.init_args.llm.pretrained", "model.init_args.llm.tokenizer", "model.init_args.spatial.pretrained"}
+SETTING_ONLY = {"model.init_args.llm.pretrained", "model.init_args.llm.tokenizer", "model.init_args.spatial.pretrained",
+                "model.init_args.vision.pretrained", "model.init_args.projection.pretrained",
+                "model.init_args.projection.proj_pretrained"}
 
 
 def _covering_cells():

@@ -101,6 +101,8 @@ class LanguageModel(nn.Module):
         # a one-folder base (hilmd.model.bases): the release's other parts, for HiLMD to hand to the
         # vision / projection factories (a plain attribute: its modules register where they are taken)
         self.release = None
+        # ... and the release's whole config (its text half is this model's), kept after the parts are taken
+        self.release_config = None
 
     @property
     def dim(self) -> int:

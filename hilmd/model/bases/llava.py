@@ -200,6 +200,7 @@ def _llava_lm(s) -> LanguageModel:
     tower = LlavaVisionTower(model.model.vision_tower.float(), cfg.vision_feature_layer,
                              cfg.vision_feature_select_strategy)
     lm.release = Release(BASE, source, cfg, {"vision": tower, "projection": model.model.multi_modal_projector.float()})
+    lm.release_config = cfg
     return lm
 
 

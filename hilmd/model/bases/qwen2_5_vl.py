@@ -747,6 +747,7 @@ def _qwen_lm(s) -> LanguageModel:
     layout = VideoLayout()
     lm = QwenLanguageModel(model, tokenizer, layout, s)
     lm.release = Release(BASE, source, model.config, {"vision": QwenTower(visual, layout), "projection": merger})
+    lm.release_config = model.config
     return lm
 
 
