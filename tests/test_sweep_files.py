@@ -261,7 +261,8 @@ def test_rendered_table_holds_the_papers_columns_and_numbers(path, tmp_path):
         if paper_column:
             assert f"{header} paper" in md and f"{c['key']}_paper" in csv_text.splitlines()[0]
         else:
-            assert f"{header} paper" not in md and f" {header} |" in md.splitlines()[8 if table.get("caption") else 6]
+            head_row = next(ln for ln in md.splitlines() if ln.startswith("| "))   # the table's header row
+            assert f"{header} paper" not in md and f" {header} |" in head_row
     if not paper_column:
         assert "no paper column" in md and "Ordering of the rows" not in md
     lines = {
