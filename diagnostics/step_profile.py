@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
+from diagnostics.paper_step import optimizer  # noqa: E402  (the real step's AdamW groups, as paper_step times them)
 from hilmd.env import setup_environment  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,14 +74,6 @@ def build(scale: str, video: bool):
     batch = example_batch(model, d["batch_size"], hr_size=d["hr_size"], num_hr_frames=d.get("num_hr_frames") or 1,
                           video_size=d["video_size"], num_frames=d["num_frames"], device="cpu")
     return model, batch, d
-
-
-def optimizer(model) -> torch.optim.Optimizer:
-    o = model.settings["optim"]
-    lrs = {"mllm": o.lr_mllm, "spatial": o.lr_spatial}
-    groups = [{"params": [p for _, p in ps], "lr": lrs[g]} for g, ps in model.trainable_parameter_groups().items()
-              if ps]
-    return torch.optim.AdamW(groups, weight_decay=o.weight_decay)
 
 
 def parts_of(model) -> list[str]:
