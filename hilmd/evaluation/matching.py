@@ -22,23 +22,29 @@ def _plain_id(x):
     return x
 
 
+def _records(items, what: str, fields: str):
+    """(k, record, its id) for each record of the list ``items`` (``what``: "annotation" | "prediction"),
+    each an object with an int / str ``id``; anything else is an error naming the record."""
+    if not isinstance(items, Sequence) or isinstance(items, (str, bytes)):
+        raise ValueError(f"{what}s must be a list of objects, got {type(items).__name__}")
+    for k, rec in enumerate(items):
+        if not isinstance(rec, Mapping):
+            raise ValueError(f"{what} #{k} is not an object {{{fields}}}: {rec!r}"[:200])
+        if "id" not in rec:
+            raise ValueError(f"{what} #{k} has no 'id': {rec!r}"[:200])
+        try:
+            yield k, rec, _plain_id(rec["id"])
+        except ValueError as e:
+            raise ValueError(f"{what} #{k}: {e}") from None
+
+
 def normalize_annotations(annotations) -> list[dict]:
     """``[{"id", "captions": [str, ...], "boxes": box | None}]`` from annotation dicts (the official
     ROLISP file's dicts, or the whole file dict with an ``annotations`` list)."""
     if isinstance(annotations, Mapping) and "annotations" in annotations:
         annotations = annotations["annotations"]
-    if not isinstance(annotations, Sequence) or isinstance(annotations, (str, bytes)):
-        raise ValueError(f"annotations must be a list of objects, got {type(annotations).__name__}")
     out, seen = [], set()
-    for k, a in enumerate(annotations):
-        if not isinstance(a, Mapping):
-            raise ValueError(f"annotation #{k} is not an object {{id, caption, boxes}}: {a!r}"[:200])
-        if "id" not in a:
-            raise ValueError(f"annotation #{k} has no 'id': {a!r}"[:200])
-        try:
-            i = _plain_id(a["id"])
-        except ValueError as e:
-            raise ValueError(f"annotation #{k}: {e}") from None
+    for _, a, i in _records(annotations, "annotation", "id, caption, boxes"):
         if i in seen:
             raise ValueError(f"duplicate annotation id {i!r}")
         seen.add(i)
@@ -60,17 +66,7 @@ def match_predictions(anns: list[dict], predictions) -> list[dict | None]:
     A prediction whose id is unknown, or a second prediction for the same id, is an error."""
     known = {a["id"] for a in anns}
     by_id: dict = {}
-    if not isinstance(predictions, Sequence) or isinstance(predictions, (str, bytes)):
-        raise ValueError(f"predictions must be a list of objects, got {type(predictions).__name__}")
-    for k, p in enumerate(predictions):
-        if not isinstance(p, Mapping):
-            raise ValueError(f"prediction #{k} is not an object {{id, image_id, caption, boxes}}: {p!r}"[:200])
-        if "id" not in p:
-            raise ValueError(f"prediction #{k} has no 'id': {p!r}"[:200])
-        try:
-            i = _plain_id(p["id"])
-        except ValueError as e:
-            raise ValueError(f"prediction #{k}: {e}") from None
+    for _, p, i in _records(predictions, "prediction", "id, image_id, caption, boxes"):
         if i not in known:
             raise ValueError(f"prediction for unknown annotation id {i!r}")
         if i in by_id:
