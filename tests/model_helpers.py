@@ -72,3 +72,24 @@ def perturb_zero_init(model: HiLMD, seed: int = 1) -> None:
         for _, p in model.named_parameters():
             if p.requires_grad and not p.any():
                 p.copy_(torch.randn(p.shape, generator=g) * 0.1)
+
+
+def assert_h_read_at_answer_end(model, batch: dict, end: int) -> None:
+    """In a teacher-forced pass, each answer of ``batch`` is closed by token ``end`` (the chat template's
+    answer end), which is supervised, and the detector's query H is the LLM's last-layer state there
+    (found in input_ids, not through the TextProcessor's bookkeeping), not the token's before it."""
+    seen, states = {}, {}
+    hook = model.detector.register_forward_pre_hook(lambda _m, args: seen.update(h=args[0]))
+    hook2 = model.llm.model.register_forward_hook(lambda _m, _a, out: states.update(h=out.hidden_states[-1]))
+    try:
+        with torch.no_grad():
+            model(batch)
+    finally:
+        hook.remove()
+        hook2.remove()
+    ids, mask = batch["input_ids"], batch["attention_mask"]
+    for i in range(ids.shape[0]):
+        n = int(mask[i].sum())
+        assert int(ids[i, n - 1]) == end and int(batch["labels"][i, n - 1]) == end
+        assert torch.equal(seen["h"][i], states["h"][i, n - 1].float())
+        assert not torch.allclose(seen["h"][i], states["h"][i, n - 2].float())

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from model_helpers import CAPTIONS, tiny_batch, tiny_settings
+from model_helpers import assert_h_read_at_answer_end, tiny_batch, tiny_settings
 
 from hilmd.model import HiLMD
 from hilmd.model.tokenizer import builtin_tokenizer
@@ -145,21 +145,7 @@ def test_h_is_read_at_the_answer_end_of_the_chat_template(release):
     model = llava_model(release, detector={"token": "answer_end"})
     batch = tiny_batch(model)
     tok = model.text_processor.tokenizer
-    end = tok.convert_tokens_to_ids("</s>")
-    seen, states = {}, {}
-    hook = model.detector.register_forward_pre_hook(lambda _m, args: seen.update(h=args[0]))
-    hook2 = model.llm.model.register_forward_hook(lambda _m, _a, out: states.update(h=out.hidden_states[-1]))
-    with torch.no_grad():
-        model(batch)
-    hook.remove()
-    hook2.remove()
-    ids, mask = batch["input_ids"], batch["attention_mask"]
-    for i in range(len(CAPTIONS)):
-        n = int(mask[i].sum())
-        assert int(ids[i, n - 1]) == end          # each answer is closed by </s> ...
-        assert int(batch["labels"][i, n - 1]) == end   # ... which is supervised
-        assert torch.equal(seen["h"][i], states["h"][i, n - 1].float())
-        assert not torch.allclose(seen["h"][i], states["h"][i, n - 2].float())
+    assert_h_read_at_answer_end(model, batch, tok.convert_tokens_to_ids("</s>"))
 
 
 def test_answer_end_is_the_template_s_not_the_tokenizer_eos(release, tmp_path):

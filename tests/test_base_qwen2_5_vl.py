@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from model_helpers import CAPTIONS, tiny_batch, tiny_settings
+from model_helpers import assert_h_read_at_answer_end, tiny_batch, tiny_settings
 
 from hilmd.model import HiLMD
 from hilmd.model.bases import qwen2_5_vl as q
@@ -131,19 +131,7 @@ def test_h_is_read_at_im_end_under_qwens_chat_template(release):
     batch = tiny_batch(model)
     end = tok.convert_tokens_to_ids("<|im_end|>")
     assert end != tok.eos_token_id                # the template's token, not the tokenizer's eos
-    seen, states = {}, {}
-    hook = model.detector.register_forward_pre_hook(lambda _m, args: seen.update(h=args[0]))
-    hook2 = model.llm.model.register_forward_hook(lambda _m, _a, out: states.update(h=out.hidden_states[-1]))
-    with torch.no_grad():
-        model(batch)
-    hook.remove()
-    hook2.remove()
-    ids, mask = batch["input_ids"], batch["attention_mask"]
-    for i in range(len(CAPTIONS)):
-        n = int(mask[i].sum())
-        assert int(ids[i, n - 1]) == end and int(batch["labels"][i, n - 1]) == end
-        assert torch.equal(seen["h"][i], states["h"][i, n - 1].float())
-        assert not torch.allclose(seen["h"][i], states["h"][i, n - 2].float())
+    assert_h_read_at_answer_end(model, batch, end)
 
 
 def test_p_adapters_are_placed_among_the_full_attention_blocks(release):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from toy_lightning import TOY
+from toy_lightning import TOY, toy_config
 
 from hilmd.cli import build_cli, resolve_run_dir
 
@@ -110,18 +110,12 @@ def test_the_lightning_config_is_not_saved_as_wandbs_config_yaml(tmp_path, monke
         assert "model" not in (yaml.safe_load((files[0] / "config.yaml").read_text()) or {})
 
 
-def _base(tmp_path, monkeypatch) -> Path:
-    monkeypatch.syspath_prepend(str(HERE))
-    base = tmp_path / "base.yaml"
-    base.write_text(yaml.safe_dump(TOY))
-    return base
-
 
 def test_a_second_process_on_a_run_dir_in_use_is_refused_naming_the_holder(tmp_path, monkeypatch):
     import subprocess
     import sys
 
-    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    base, run = toy_config(tmp_path, monkeypatch), tmp_path / "run"
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom hilmd.rundir import RunLock\nRunLock(sys.argv[1]).acquire()\n"
          "print('held', flush=True)\ntime.sleep(60)", str(run)], stdout=subprocess.PIPE, text=True)
@@ -142,7 +136,7 @@ def test_the_lock_is_held_for_the_run_s_life_and_released_after(tmp_path, monkey
     from hilmd import cli as cli_module
     from hilmd.rundir import RunLock
 
-    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    base, run = toy_config(tmp_path, monkeypatch), tmp_path / "run"
     seen = []
     real = cli_module.FinalCheckpoint.on_train_end
     monkeypatch.setattr(cli_module.FinalCheckpoint, "on_train_end",
@@ -156,7 +150,7 @@ def test_the_lock_is_held_for_the_run_s_life_and_released_after(tmp_path, monkey
 
 
 def test_a_start_up_failure_does_not_block_the_corrected_rerun(tmp_path, monkeypatch):
-    base, run = _base(tmp_path, monkeypatch), tmp_path / "run"
+    base, run = toy_config(tmp_path, monkeypatch), tmp_path / "run"
     with pytest.raises(ValueError, match="Invalid learning rate"):   # fails after config.yaml, before step 1
         build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled",
                    "--model.init_args.lr=-1"])
@@ -174,7 +168,7 @@ def test_resuming_a_moved_run_writes_where_its_checkpoint_is(tmp_path, monkeypat
 
     import torch
 
-    base, old = _base(tmp_path, monkeypatch), tmp_path / "old" / "run"
+    base, old = toy_config(tmp_path, monkeypatch), tmp_path / "old" / "run"
     build_cli(["fit", "--config", str(base), f"--run_dir={old}", "--wandb.mode=disabled"])
     new = tmp_path / "moved"
     shutil.move(str(old), str(new))

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-import yaml
-from toy_lightning import TOY
+from toy_lightning import toy_config
 
 from hilmd import rundir
 from hilmd.cli import build_cli
@@ -60,15 +59,9 @@ def test_the_temporary_file_is_beside_the_target_and_renamed(tmp_path, monkeypat
     assert torch.equal(torch.load(target, weights_only=True)["x"], torch.arange(4))
 
 
-def _toy(tmp_path, monkeypatch) -> Path:
-    monkeypatch.syspath_prepend(str(HERE))
-    base = tmp_path / "base.yaml"
-    base.write_text(yaml.safe_dump(TOY))
-    return base
-
 
 def test_a_fit_that_runs_out_of_disk_leaves_only_readable_checkpoints(tmp_path, monkeypatch):
-    base, run = _toy(tmp_path, monkeypatch), tmp_path / "run"
+    base, run = toy_config(tmp_path, monkeypatch), tmp_path / "run"
     monkeypatch.setattr(rundir.torch, "save", _disk_full_after(1))    # last.ckpt at step 1, then the disk is full
     with pytest.raises(OSError, match="No space left"):
         build_cli(["fit", "--config", str(base), f"--run_dir={run}", "--wandb.mode=disabled", "--checkpoint_every=1"])
@@ -78,6 +71,6 @@ def test_a_fit_that_runs_out_of_disk_leaves_only_readable_checkpoints(tmp_path, 
 
 
 def test_the_cli_trainer_writes_checkpoints_atomically(tmp_path, monkeypatch):
-    base = _toy(tmp_path, monkeypatch)
+    base = toy_config(tmp_path, monkeypatch)
     cli = build_cli(["--config", str(base), f"--run_dir={tmp_path / 'run'}", "--wandb.mode=disabled"], run=False)
     assert isinstance(cli.trainer.strategy.checkpoint_io, rundir.AtomicCheckpointIO)

@@ -52,3 +52,16 @@ TOY = {
     "trainer": {"max_steps": 3, "accelerator": "cpu", "enable_progress_bar": False,
                 "enable_model_summary": False},
 }
+
+
+def toy_config(tmp_path, monkeypatch):
+    """TOY written as ``tmp_path/base.yaml`` for ``--config``, with this folder importable (its class paths)."""
+    from pathlib import Path
+
+    import yaml
+
+    here = Path(__file__).resolve().parent
+    monkeypatch.syspath_prepend(str(here))
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump(TOY))
+    return base
