@@ -22,13 +22,15 @@ import pytest
 from run_helpers import fit, fit_smoke
 from stage0_helpers import MINI
 
+# Recorded under the kernel pin (hilmd/machine.py; issue 27's one re-recording, 2026-12-24, AMD EPYC AVX-512);
+# the suite runs unpinned unless the pin is exported, and the band covers the difference.
 # seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/smoke.yaml, 8 steps
-GOLDEN = [9.509326934814453, 9.553762435913086, 9.502525329589844, 9.370304107666016,
-          9.390162467956543, 9.424240112304688, 9.54344654083252, 9.464999198913574]
+GOLDEN = [9.509326934814453, 9.553762435913086, 9.502525329589844, 9.3703031539917, 9.390162467956543,
+          9.424241065979004, 9.54344654083252, 9.464999198913574]
 BAND = 1e-3
 # seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/tiny.yaml, 24 clips, miniature stage 0
-GOLDEN_TINY = [12.554800033569336, 12.320266723632812, 11.89148235321045, 12.543415069580078,
-               12.222270011901855, 11.894580841064453]
+GOLDEN_TINY = [12.554800033569336, 12.320245742797852, 11.891486167907715, 12.54353141784668,
+               12.221850395202637, 11.89428997039795]
 
 
 def _losses(run: Path) -> list[float]:

@@ -27,18 +27,19 @@ from model_helpers import perturb_zero_init
 ROOT = Path(__file__).resolve().parents[1]
 BAND = 1e-3
 ALPHA = 1.0
+# Recorded under the kernel pin (issue 27's one re-recording, 2026-12-24), as tests/test_golden_curve.py's.
 # seed 0, configs/hilmd.yaml + configs/data/drama.yaml + configs/scale/smoke.yaml, 8 steps, adapters open
 GOLDEN_OPEN_LOSS = [9.52127742767334, 9.566771507263184, 9.523787498474121, 9.400335311889648,
                     9.416632652282715, 9.446402549743652, 9.559407234191895, 9.489933967590332]
 # ||V - V_vit|| / ||V_vit|| at the open start and after each of the 8 steps
-GOLDEN_OPEN_CONTRIBUTION = [1.184123087596933, 1.1744398352519103, 1.1657965543366622, 1.1599038767782006,
-                            1.1559064812997601, 1.1545183707738058, 1.15396530292945, 1.1538281851536014,
-                            1.1541749786697466]
+GOLDEN_OPEN_CONTRIBUTION = [1.1841230629191999, 1.1744398229735689, 1.1657965452642507, 1.159903858438427,
+                            1.1559064704129884, 1.154518360763486, 1.1539652995966885, 1.1538281922548743,
+                            1.1541749680148967]
 # how far training has moved the P-Adapters' mean alpha from its open start, after each step (AdamW moves
 # it by about lr_spatial a step, 5e-4 in all: under the loss band of alpha itself, hence its own curve)
-GOLDEN_OPEN_ALPHA_MOVE = [-1.329779624938965e-04, -2.561211585998535e-04, -3.654360771179199e-04,
-                          -4.305839538574219e-04, -4.675984382629395e-04, -4.870295524597168e-04,
-                          -4.954338073730469e-04, -4.963874816894531e-04]
+GOLDEN_OPEN_ALPHA_MOVE = [-0.00013295809427893435, -0.00025620063145959104, -0.0003654360771179199,
+                          -0.0004305243492126465, -0.0004676381746927527, -0.00048698981602990354,
+                          -0.0004954338073730469, -0.000496367613474491]
 ALPHA_BAND = 1e-2
 
 
