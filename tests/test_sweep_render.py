@@ -498,9 +498,13 @@ def test_one_seed_table_reads_within_the_seed_spread_of_trends():
     assert o["bleu4"]["verdict"] == "mostly agrees" and o["bleu4"]["inside"] == 0
     # AVG (the mean of B4 and mIoU): at most the mean of their spreads, (0.75 + 1.35) / 2
     assert o["avg"]["spread"] == pytest.approx(1.05) and "an upper bound" in o["avg"]["spread_source"]
+    assert o["avg"]["spread_from"] == RECORDED_SPREAD["tiny"]["source"]
     md = to_markdown(table)
     assert "| mIoU | 4 | +0.00 | 1.35¹ | 2 of 6 | within the seed spread |" in md
     assert "| AVG | 4 |" in md and "1.05²" in md
+    # the AVG line names its basis by its mark instead of repeating it
+    assert md.count(RECORDED_SPREAD["tiny"]["source"]) == 1
+    assert "²for avg, the mean of bleu4 and miou's (an upper bound of its own), from ¹" in md
     assert "as recorded in docs/results.md" in md
     no_cider = build_table(load_sweep(ROOT / "sweeps" / "trends.yaml"), {}, "tiny", spread={"values": {"miou": 1.0}})
     assert all(o["spread_kind"] is None for o in no_cider["ordering"])   # no rows: nothing judged

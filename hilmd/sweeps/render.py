@@ -324,6 +324,7 @@ def _against_spread(counted: list[dict], key: str, spread: dict | None) -> dict:
     if len(counted) < 2:
         return none
     stds = [e["values"][key]["std"] for e in counted]
+    basis: dict = {}   # a derived metric's: the source its spread is computed from
     if all(e["seeds"] >= 2 for e in counted) and all(s is not None for s in stds):
         spreads, kind, source, shown = stds, "seeds", "this sweep's seeds (each row's std; a pair: the larger)", max(stds)
     elif spread and spread.get("values", {}).get(key) is not None:
@@ -334,13 +335,13 @@ def _against_spread(counted: list[dict], key: str, spread: dict | None) -> dict:
         # reads as apart that is not
         shown = sum(float(spread["values"][k]) for k in DERIVED[key]) / len(DERIVED[key])
         spreads, kind = [shown] * len(counted), spread.get("kind", "reference")
-        source = (f"{spread.get('source')}; for {key}, the mean of {' and '.join(DERIVED[key])}'s "
-                  "(an upper bound of its own)")
+        source = f"for {key}, the mean of {' and '.join(DERIVED[key])}'s (an upper bound of its own)"
+        basis = {"spread_from": spread.get("source")}
     else:
         return none
     paper = [_num(e["values"][key]["paper"]) for e in counted]
     ours = [e["values"][key]["ours"] for e in counted]
-    return {"spread": shown, "spread_kind": kind, "spread_source": source,
+    return {"spread": shown, "spread_kind": kind, "spread_source": source, **basis,
             **pairs_against_spread(paper, ours, spreads)}
 
 
@@ -469,13 +470,25 @@ def to_markdown(table: dict) -> str:
         lines.append("| metric | rows | tau_b | seed spread | pairs apart | verdict |")
         lines.append("|---|---|---|---|---|---|")
         decimals = {c["key"]: int(c.get("decimals", 1)) for c in cols}
-        sources: list[str] = []
+        sources: list[str] = []   # the spreads' sources, each once, in order of first use
+
+        def _mark(source: str) -> str:
+            i = sources.index(source)
+            return "¹²³⁴⁵⁶⁷⁸⁹"[i] if i < 9 else f"[{i + 1}]"
+
+        def _source(o: dict) -> str:
+            """The row's source line, registered; a derived metric's (AVG) names the line of its basis."""
+            if o.get("spread_from") and o["spread_from"] not in sources:
+                sources.append(o["spread_from"])
+            text = f"{o['spread_source']}, from {_mark(o['spread_from'])}" if o.get("spread_from") else o["spread_source"]
+            if text not in sources:
+                sources.append(text)
+            return text
+
         for o in table["ordering"]:
             tau = "–" if o["tau_b"] is None else f"{o['tau_b']:+.2f}"
             if o.get("spread_kind"):
-                if o["spread_source"] not in sources:
-                    sources.append(o["spread_source"])
-                mark = "¹²³⁴⁵"[sources.index(o["spread_source"])] if len(sources) <= 5 else ""
+                mark = _mark(_source(o))
                 spread = ("≤ " if o["spread_kind"] == "seeds" else "") + f"{o['spread']:.{decimals.get(o['key'], 1) + 1}f}{mark}"
                 apart = f"{o['apart']} of {o['pairs']}"
             else:
@@ -483,8 +496,7 @@ def to_markdown(table: dict) -> str:
             lines.append(f"| {o['header']} | {o['n']} | {tau} | {spread} | {apart} | {o['verdict']} |")
         lines += ["", "A pair of rows is apart when our two values differ by more than the seed spread (the larger of "
                   "the two rows'); a tau whose sign the pairs inside the spread could turn reads \"within the seed "
-                  "spread\". Seed spread: " + ("; ".join(f"{'¹²³⁴⁵'[i] if len(sources) <= 5 else ''}{s}"
-                                                  for i, s in enumerate(sources)) or "unknown for every metric") + "."]
+                  "spread\". Seed spread: " + ("; ".join(f"{_mark(s)}{s}" for s in sources) or "unknown for every metric") + "."]
     if table.get("findings"):
         lines += ["", "The paper's findings, row against row (shown: the gap is larger than the spread, the "
                   "larger of the two rows' stds over seeds):", "",
