@@ -129,3 +129,13 @@ def test_stage0_section_lists_the_backbones_that_were_built(tmp_path, monkeypatc
     text = stage0_section(tmp_path)
     assert "| resnet50 | ResNet-50-shaped (0.10M), crop classification | train acc 0.80 (majority 0.25) | 4 s |" in text
     assert "| vit_b |" not in text
+    assert "on ?, ? CPUs, commit" in text   # nothing recorded: nothing claimed
+    # a recorded machine is named as the cells name theirs: CPU, cores, the class its numbers hold on
+    hardware = {"cpu": {"model": "Some CPU", "isa": ["avx2"]}, "cpu_count": 2, "platform": "Linux-x",
+                "kernel_pin": {"complete": True}, "torch": {"cpu_capability": "AVX2", "threads": 2}}
+    (art / "stage0.json").write_text(json.dumps({"recipe": {"version": RECIPE_VERSION}, "times_s": times,
+                                                 "results": {k: v for k, v in res.items() if k != "resnet50"}, "backbones": [],
+                                                 "run_info": {"hardware": hardware}}))
+    from hilmd.machine import PINNED_CLASS
+
+    assert f"on Some CPU, 2 CPUs, Linux-x; numbers of the class: {PINNED_CLASS}, commit" in stage0_section(tmp_path)

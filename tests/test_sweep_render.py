@@ -493,15 +493,15 @@ def test_one_seed_table_reads_within_the_seed_spread_of_trends():
     o = {x["key"]: x for x in table["ordering"]}
     assert o["miou"]["tau_b"] == pytest.approx(0.0) and o["miou"]["verdict"] == "within the seed spread"
     assert o["miou"]["spread"] == RECORDED_SPREAD["tiny"]["values"]["miou"] and o["miou"]["spread_kind"] == "recorded"
-    assert (o["miou"]["apart"], o["miou"]["pairs"]) == (2, 6)
-    # B4 50 51 52 53 against the paper's 55.4 55.6 56.3 56.2: every pair 1+ apart > 0.75 -> tau's own verdict
+    assert (o["miou"]["apart"], o["miou"]["pairs"]) == (3, 6)   # 1.6, 1.3, 1.7 apart of 1.12
+    # B4 50 51 52 53 against the paper's 55.4 55.6 56.3 56.2: every pair 1+ apart > 0.47 -> tau's own verdict
     assert o["bleu4"]["verdict"] == "mostly agrees" and o["bleu4"]["inside"] == 0
-    # AVG (the mean of B4 and mIoU): at most the mean of their spreads, (0.75 + 1.35) / 2
-    assert o["avg"]["spread"] == pytest.approx(1.05) and "an upper bound" in o["avg"]["spread_source"]
+    # AVG (the mean of B4 and mIoU): at most the mean of their spreads, (0.47 + 1.12) / 2
+    assert o["avg"]["spread"] == pytest.approx(0.795) and "an upper bound" in o["avg"]["spread_source"]
     assert o["avg"]["spread_from"] == RECORDED_SPREAD["tiny"]["source"]
     md = to_markdown(table)
-    assert "| mIoU | 4 | +0.00 | 1.35¹ | 2 of 6 | within the seed spread |" in md
-    assert "| AVG | 4 |" in md and "1.05²" in md
+    assert "| mIoU | 4 | +0.00 | 1.12¹ | 3 of 6 | within the seed spread |" in md
+    assert "| AVG | 4 |" in md and "0.80²" in md
     # the AVG line names its basis by its mark instead of repeating it
     assert md.count(RECORDED_SPREAD["tiny"]["source"]) == 1
     assert "²for avg, the mean of bleu4 and miou's (an upper bound of its own), from ¹" in md

@@ -135,14 +135,14 @@ def profile_value(profile: dict | None, sweep: Sweep, row) -> float | None:
 TRENDS = "trends"   # the sweep whose seeds measure the seed spread of a scale (sweeps/trends.yaml)
 
 #: The seed spread ``trends`` measured, for a machine without its records: per metric, the median over
-#: its six rows of each row's std over 5 seeds, from the trends table of docs/results.md (tiny scale,
-#: generated 2026-12-15; B4 stds 0.5 0.5 0.4 5.8 1.2 1.0, CIDEr 9.0 12.8 3.8 33.2 13.6 3.8, mIoU 1.2 1.4
-#: 0.1 1.3 1.8 2.4; IoU_S prints 0.0 and is left out). Made on the machine that recorded that table,
-#: before the kernel pin (issue 27).
+#: its six rows of each row's std over 5 seeds (tiny scale, under the kernel pin: issue 27's one
+#: re-recording, 2026-12-24; rows ours / video / w/o HRES / numeric / first / w/o alpha: B4 stds 0.78 0.56
+#: 0.34 0.39 0.23 1.07, CIDEr 9.96 11.81 5.32 4.88 9.23 21.22, mIoU 0.76 1.47 1.40 0.23 1.44 0.84; IoU_S
+#: prints 0.0 and is left out). Before the pin (2026-12-15, unpinned) it was B4 0.75, CIDEr 10.9, mIoU 1.35.
 RECORDED_SPREAD: dict[str, dict] = {
-    "tiny": {"values": {"bleu4": 0.75, "cider": 10.9, "miou": 1.35}, "kind": "recorded",
+    "tiny": {"values": {"bleu4": 0.47, "cider": 9.6, "miou": 1.12}, "kind": "recorded",
              "source": "the trends sweep's seed spread at scale tiny as recorded in docs/results.md (5 seeds, "
-                       "2026-12-15, before the kernel pin): the median of its rows' stds"},
+                       "2026-12-24, kernels pinned): the median of its rows' stds"},
 }
 
 

@@ -143,9 +143,12 @@ def stage0_section(root: Path) -> str:
             rows.append(f"| {b} | {shape} ({r[b]['params'] / 1e6:.2f}M), crop classification | train acc "
                         f"{r[b]['train_acc']:.2f} (majority {r[b]['majority_acc']:.2f}) | {t[b]:.0f} s |")
     info = rec.get("run_info") or {}
+    # the machine as the cells name theirs (its CPU and the class its numbers hold on), where recorded
+    where = (_machine([{"machine": info["hardware"]}]) if info.get("hardware")
+             else f"{info.get('platform', '?')}, {info.get('cpu_count', '?')} CPUs")
     return ("## Stage 0 (`make artifacts`)\n\n"
             f"Recipe {rec['recipe']['version']}, rendering {t['render']:.0f} s, total {t['total']:.0f} s on "
-            f"{info.get('platform', '?')}, {info.get('cpu_count', '?')} CPUs, commit "
+            f"{where}, commit "
             f"{((info.get('git') or {}).get('commit') or '?')[:10]}.\n\n" + "\n".join(rows) + "\n")
 
 
