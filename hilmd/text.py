@@ -47,6 +47,9 @@ CHAT_TEMPLATES: dict[str, ChatTemplate] = {
     "minigpt4": ChatTemplate(DEFAULT_TEMPLATE),
     # LLaVA-1.5 (llava-1.5-7b-hf's prompt format): "USER: <image>\n{prompt} ASSISTANT:", the answer
     # after a space (the Llama tokenizer's word prefix) and closed by </s>, as LLaVA-1.5 was tuned.
+    # Compared on 2026-12-24 with the release's chat_template.json: one user turn of an image and a text,
+    # with add_generation_prompt, renders to this same string (its assistant turns add no </s>: the
+    # tuning's separator, which this keeps, closes the answer).
     "llava15": ChatTemplate("USER: {image}\n{prompt} ASSISTANT:", answer_end="</s>"),
     # Qwen2.5-VL-Instruct's chat format (its default system turn; the clip first in the user turn,
     # between <|vision_start|> and <|vision_end|>); the answer is closed by <|im_end|>.
