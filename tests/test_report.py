@@ -111,6 +111,7 @@ def test_report_names_the_cells_machine_not_the_reporting_one(tmp_path):
 
 def test_stage0_section_lists_the_backbones_that_were_built(tmp_path, monkeypatch):
     from hilmd.artifacts import RECIPE_VERSION
+    from hilmd.machine import PINNED_CLASS
     from hilmd.sweeps.report import stage0_section
 
     art = tmp_path / "artifacts" / RECIPE_VERSION
@@ -136,6 +137,4 @@ def test_stage0_section_lists_the_backbones_that_were_built(tmp_path, monkeypatc
     (art / "stage0.json").write_text(json.dumps({"recipe": {"version": RECIPE_VERSION}, "times_s": times,
                                                  "results": {k: v for k, v in res.items() if k != "resnet50"}, "backbones": [],
                                                  "run_info": {"hardware": hardware}}))
-    from hilmd.machine import PINNED_CLASS
-
     assert f"on Some CPU, 2 CPUs, Linux-x; numbers of the class: {PINNED_CLASS}, commit" in stage0_section(tmp_path)
